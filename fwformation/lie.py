@@ -69,27 +69,35 @@ def check_matrices(x, n: int, name: str = "x") -> np.ndarray:
 
 
 # ------------------------------------------------------ coefficient series
-def _coeffs(theta: np.ndarray):
+def _coeffs(theta: np.ndarray, need: str = "abcd"):
     """The coefficient functions of the rotation angle, series near zero.
 
-    Returns ``A = sin t / t``, ``B = (1 - cos t) / t^2``,
+    Returns the requested ones of ``A = sin t / t``, ``B = (1 - cos t) / t^2``,
     ``C = (t - sin t) / t^3`` and ``D = (1 - A / (2 B)) / t^2`` (the
-    coefficient of ``w^2`` in the inverse SO(3) Jacobian).
+    coefficient of ``w^2`` in the inverse SO(3) Jacobian), in the order of ``need``.
     """
     t = np.asarray(theta, dtype=float)
     small = t < _SERIES_BELOW
-    t2 = t * t
-    ts = np.where(small, 1.0, t)  # safe denominators on the series branch
+    any_small = bool(np.any(small))
+    ts = np.where(small, 1.0, t) if any_small else t  # safe denominators on the series branch
     s, c = np.sin(ts), np.cos(ts)
-    a = np.where(small, 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72))), s / ts)
-    b = np.where(small, 0.5 - t2 / 24 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90))), (1 - c) / ts**2)
-    cc = np.where(
-        small, 1 / 6 - t2 / 120 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110))), (ts - s) / ts**3
-    )
-    # D = 1/t^2 - sin t / (2 t (1 - cos t)); finite up to t = pi, series near 0
-    d_direct = 1 / ts**2 - s / (2 * ts * (1 - c))
-    d = np.where(small, 1 / 12 + t2 / 720 + t2**2 / 30240 + t2**3 / 1209600 + t2**4 / 47900160, d_direct)
-    return a, b, cc, d
+    t2 = t * t
+    out = []
+    for name in need:
+        if name == "a":
+            direct = s / ts
+            series = (lambda: 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72))))
+        elif name == "b":
+            direct = (1 - c) / (ts * ts)
+            series = (lambda: 0.5 - t2 / 24 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90))))
+        elif name == "c":
+            direct = (ts - s) / (ts * ts * ts)
+            series = (lambda: 1 / 6 - t2 / 120 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110))))
+        else:  # D = 1/t^2 - sin t / (2 t (1 - cos t)): finite up to t = pi
+            direct = 1 / (ts * ts) - s / (2 * ts * (1 - c))
+            series = (lambda: 1 / 12 + t2 / 720 + t2**2 / 30240 + t2**3 / 1209600 + t2**4 / 47900160)
+        out.append(np.where(small, series(), direct) if any_small else direct)
+    return out
 
 
 def _q_coeffs(theta: np.ndarray):
@@ -171,7 +179,7 @@ def so3_exp(w) -> np.ndarray:
     """Rodrigues' formula: ``exp(w^)`` for ``w`` of shape (..., 3) -> (..., 3, 3)."""
     w = check_vectors(w, 3, "w")
     theta = np.linalg.norm(w, axis=-1)
-    a, b, _, _ = _coeffs(theta)
+    a, b = _coeffs(theta, "ab")
     W = _hat3(w)
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
@@ -194,8 +202,11 @@ def so3_log(R) -> np.ndarray:
     s = np.linalg.norm(axial, axis=-1)
     cth = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
     theta = np.arctan2(s, cth)
-    a, _, _, _ = _coeffs(theta)
-    w_regular = axial / np.where(theta > _NEAR_PI_ABOVE, 1.0, a)[..., None]
+    (a,) = _coeffs(theta, "a")
+    near_pi = theta > _NEAR_PI_ABOVE
+    w = axial / np.where(near_pi, 1.0, a)[..., None]
+    if not np.any(near_pi):
+        return w
     # near pi: S = (R + R^T)/2 - cos(t) I = (1 - cos t) n n^T
     S = 0.5 * (R + np.swapaxes(R, -1, -2)) - cth[..., None, None] * np.eye(3)
     diag = np.diagonal(S, axis1=-2, axis2=-1)
@@ -206,13 +217,13 @@ def so3_log(R) -> np.ndarray:
     n = col / denom[..., None]
     sign = np.where(np.sum(n * axial, axis=-1) < 0.0, -1.0, 1.0)
     w_pi = (sign * theta)[..., None] * n
-    return np.where((theta > _NEAR_PI_ABOVE)[..., None], w_pi, w_regular)
+    return np.where(near_pi[..., None], w_pi, w)
 
 
 def so3_left_jacobian(w) -> np.ndarray:
     """``J_l(w)`` with ``exp((w + d)^) ~ exp((J_l d)^) exp(w^)``; (..., 3) -> (..., 3, 3)."""
     w = check_vectors(w, 3, "w")
-    _, b, c, _ = _coeffs(np.linalg.norm(w, axis=-1))
+    b, c = _coeffs(np.linalg.norm(w, axis=-1), "bc")
     W = _hat3(w)
     return np.eye(3) + b[..., None, None] * W + c[..., None, None] * (W @ W)
 
@@ -225,7 +236,7 @@ def so3_right_jacobian(w) -> np.ndarray:
 def so3_left_jacobian_inv(w) -> np.ndarray:
     """Inverse of :func:`so3_left_jacobian` in closed form (valid for ``|w| < 2 pi``)."""
     w = check_vectors(w, 3, "w")
-    _, _, _, d = _coeffs(np.linalg.norm(w, axis=-1))
+    (d,) = _coeffs(np.linalg.norm(w, axis=-1), "d")
     W = _hat3(w)
     return np.eye(3) - 0.5 * W + d[..., None, None] * (W @ W)
 
@@ -252,7 +263,7 @@ def se3_exp(xi) -> np.ndarray:
     """``exp(xi^)`` for twists ``xi = (omega, v)`` of shape (..., 6) -> (..., 4, 4)."""
     xi = check_vectors(xi, 6, "xi")
     w, v = xi[..., :3], xi[..., 3:]
-    a, b, c, _ = _coeffs(np.linalg.norm(w, axis=-1))
+    a, b, c = _coeffs(np.linalg.norm(w, axis=-1), "abc")
     W = _hat3(w)
     W2 = W @ W
     R = np.eye(3) + a[..., None, None] * W + b[..., None, None] * W2
@@ -264,7 +275,7 @@ def se3_log(g) -> np.ndarray:
     """The twist ``xi = (omega, v)`` with ``exp(xi^) = g`` and ``|omega| <= pi``."""
     g = check_matrices(g, 4, "g")
     w = so3_log(g[..., :3, :3])
-    _, _, _, d = _coeffs(np.linalg.norm(w, axis=-1))
+    (d,) = _coeffs(np.linalg.norm(w, axis=-1), "d")
     W = _hat3(w)
     Vinv = np.eye(3) - 0.5 * W + d[..., None, None] * (W @ W)
     v = np.einsum("...ij,...j->...i", Vinv, g[..., :3, 3])

@@ -1,0 +1,23 @@
+"""Backends: each advances every agent by one control period given the commands.
+
+The interface (see :class:`fwformation.sim.Backend`): ``start(scenario, g0) ->
+BackendState``, ``step(commands) -> BackendState``, ``close()``. Backends are
+looked up by name with :func:`get_backend`, importing heavy dependencies
+(jsbsim, pymavlink) only when chosen.
+"""
+
+from __future__ import annotations
+
+__all__ = ["BACKENDS", "get_backend"]
+
+#: the backend names the CLI accepts, in the order `--backend both` runs them
+BACKENDS = ("kinematic",)
+
+
+def get_backend(name: str, **options):
+    """A new backend instance by name."""
+    if name == "kinematic":
+        from .kinematic import KinematicBackend
+
+        return KinematicBackend(**options)
+    raise ValueError(f"unknown backend {name!r} (available: {', '.join(BACKENDS)})")

@@ -1,0 +1,37 @@
+"""The paper's kinematic model, integrated exactly: ``g <- g exp(dt xi^)`` (eq. 3).
+
+Within a step the commanded twist is held, so for a constant twist the
+integration is exact, not an approximation; every agent is advanced in one
+batched call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..lie import se3_exp
+from ..sim import BackendState
+
+__all__ = ["KinematicBackend"]
+
+
+class KinematicBackend:
+    """The ideal nonholonomic rigid body: commands are flown exactly."""
+
+    name = "kinematic"
+
+    def __init__(self):
+        self._g = None
+        self._dt = None
+
+    def start(self, scenario, g0: np.ndarray) -> BackendState:
+        self._g = np.array(g0, dtype=float)
+        self._dt = scenario.dt_s
+        return BackendState(self._g.copy())
+
+    def step(self, commands: np.ndarray) -> BackendState:
+        self._g = self._g @ se3_exp(self._dt * np.asarray(commands, dtype=float))
+        return BackendState(self._g.copy())
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,210 @@
+"""The command line: ``fwformation run`` and ``fwformation check``.
+
+Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``) or an
+unexpected internal failure, 2 invalid input (one line ``error: FILE: key:
+what is wrong``), 3 a fault during the run (the outputs up to then are
+written), 130 interrupted by Ctrl-C (likewise).
+
+Heavy modules (numpy, matplotlib, jsbsim) are imported inside the commands, so
+``fwformation --help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+EXIT_OK, EXIT_INFEASIBLE, EXIT_INPUT, EXIT_FAULT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+log = logging.getLogger("fwformation")
+
+
+class CliError(Exception):
+    """An input problem reported as one line and exit code 2."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fwformation",
+        description="Roto-translation invariant formation flight of fixed-wing UAVs (He, Li, Wang, Geng) "
+        "on kinematic and JSBSim 6-DOF backends.",
+    )
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="fly a scenario and write CSV, summary.json and plots")
+    r.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one (e.g. paper_5_helix)")
+    r.add_argument("--backend", default="kinematic", help="kinematic (default)")
+    r.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
+    r.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
+    r.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    r.add_argument("--allow-infeasible", action="store_true", help="run even when `check` finds a slot infeasible")
+    r.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar on stderr (auto: when it is a terminal)")
+
+    c = sub.add_parser("check", help="feasibility of every slot: Theorem 1/Corollary 1 and Theorem 2, exact speeds and rates")
+    c.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
+    return p
+
+
+def _load(arg: str, duration=None, seed=None):
+    from .scenario import ScenarioError, load_scenario, resolve_scenario_path
+
+    path = resolve_scenario_path(arg)
+    try:
+        scn = load_scenario(path)
+        if duration is not None:
+            scn = scn.with_duration(duration)
+            steps = scn.duration_s / scn.dt_s
+            if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+                raise ScenarioError(str(path), "duration", f"--duration {duration:g} is not a whole number of steps dt = {scn.dt_s:g} s")
+        if seed is not None:
+            if seed < 0:
+                raise ScenarioError(str(path), "seed", f"--seed must be >= 0, got {seed}")
+            scn = scn.with_seed(seed)
+    except ScenarioError as exc:
+        raise CliError(str(exc)) from None
+    return scn
+
+
+def _first_problem(scn, report):
+    for k, a in enumerate(report.agents):
+        if a.problems:
+            return f"{scn.source}: agents[{k}]: {a.id} is infeasible: {a.problems[0]}"
+    return None
+
+
+def cmd_check(args) -> int:
+    import json
+
+    from .formation import check_scenario
+
+    scn = _load(args.scenario, args.duration)
+    rep = check_scenario(scn)
+    if args.json:
+        print(json.dumps(rep.to_dict(), indent=2))
+        return EXIT_OK if rep.feasible else EXIT_INFEASIBLE
+    kind = "RTI (constant reference twist)" if rep.rti else "P-RTI (time-varying reference twist: R_bar(t))"
+    print(f"scenario {scn.name} ({scn.source}): {scn.dag.n} agents, {len(scn.dag.levels)} levels, {kind}")
+    print(f"{'agent':<8}{'parents':<12}{'|p_bar| m':>10}{'c2 m':>9}{'Thm2':>6}{'v_req m/s':>16}{'|w|_req':>9}  limits")
+    for a in rep.agents:
+        c2 = "-" if a.c2_m is None else ("inf" if a.c2_m == float("inf") else f"{a.c2_m:.2f}")
+        t2 = "-" if a.theorem2_ok is None else ("ok" if a.theorem2_ok else "no")
+        lim = "-" if a.limits is None else f"|w|<={a.limits[0]:g}, v in [{a.limits[1]:g}, {a.limits[2]:g}]"
+        vr = f"{a.v_required_mps[0]:.2f}..{a.v_required_mps[1]:.2f}"
+        print(f"{a.id:<8}{','.join(a.parents) or '(root)':<12}{a.offset_norm_m:>10.2f}{c2:>9}{t2:>6}{vr:>16}{a.omega_required_radps:>9.3f}  {lim}")
+        if a.theorem2_note:
+            print(f"    note: {a.theorem2_note}")
+        for prob in a.problems:
+            print(f"    INFEASIBLE: {prob}")
+    if rep.feasible:
+        print("feasible: every slot's exact speed and turn-rate needs are within its limits")
+        return EXIT_OK
+    print("infeasible")
+    return EXIT_INFEASIBLE
+
+
+def _progress_bar(total: int, mode: str):
+    if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def _prepare_out(out: str):
+    from pathlib import Path
+
+    d = Path(out)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{out}: cannot create the output directory: {exc.strerror or exc}") from None
+    if not os.access(d, os.W_OK):
+        raise CliError(f"{out}: the output directory is not writable")
+    stale = d / "summary.json"
+    if stale.exists():  # a summary from an earlier run must not stand beside new partial files
+        stale.unlink()
+    return d
+
+
+def cmd_run(args) -> int:
+    from .backends import BACKENDS, get_backend
+    from .formation import check_scenario
+    from .report import summary_entry, write_csv, write_json_atomic
+    from .sim import simulate
+
+    if args.backend not in BACKENDS:
+        raise CliError(f"--backend: unknown backend {args.backend!r} (available: {', '.join(BACKENDS)})")
+    scn = _load(args.scenario, args.duration, args.seed)
+    rep = check_scenario(scn)
+    problem = _first_problem(scn, rep)
+    if problem and not args.allow_infeasible:
+        raise CliError(f"{problem} (see `fwformation check`; --allow-infeasible runs it anyway)")
+    out = _prepare_out(args.out or os.path.join("out", scn.name))
+    names = [args.backend]
+    summary = {"scenario": scn.name, "source": str(scn.source), "duration_s": scn.duration_s, "dt_s": scn.dt_s,
+               "seed": scn.seed, "feasible": rep.feasible, "backends": {}}
+    recs = {}
+    code = EXIT_OK
+    for name in names:
+        backend = get_backend(name)
+        bar = _progress_bar(scn.n_steps, args.progress)
+        try:
+            rec = simulate(scn, backend, progress=bar.update if bar else None)
+        finally:
+            if bar:
+                bar.close()
+        csv_path = write_csv(rec, out / f"{name}.csv")
+        summary["backends"][name] = summary_entry(rec, csv_path.name)
+        recs[name] = rec
+        if rec.status == "fault":
+            code = EXIT_FAULT
+            print(f"fault: {name} run ended at t = {rec.fault_time_s:.2f} s: {rec.message}"
+                  + (f" ({rec.fault_agent})" if rec.fault_agent else ""), file=sys.stderr)
+        elif rec.status == "interrupted":
+            code = EXIT_INTERRUPTED
+            print(f"interrupted: {name} run stopped at t = {rec.fault_time_s:.2f} s; outputs so far are written", file=sys.stderr)
+            break
+    if not args.no_plots and code != EXIT_INTERRUPTED:
+        from .plots import plot_runs
+
+        summary["plots"] = [p.name for p in plot_runs(scn, recs, out)]
+    write_json_atomic(summary, out / "summary.json")
+    for name, entry in summary["backends"].items():
+        print(f"{scn.name} on {name}: {entry['status']}, {entry['t_end_s']:.2f} s simulated in {entry['wall_s']:.2f} s")
+        print(f"  {'agent':<8}{'rms m':>11}{'final m':>11}{'final att deg':>15}{'t<1m s':>9}{'sat':>7}")
+        for aid, m in entry["followers"].items():
+            t1 = "-" if m["time_to_1m_s"] is None else f"{m['time_to_1m_s']:.2f}"
+            print(f"  {aid:<8}{m['pos_err_rms_m']:>11.4g}{m['pos_err_final_m']:>11.3g}{m['att_err_final_deg']:>15.3g}{t1:>9}{m['saturated_frac']:>7.3f}")
+    print(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})")
+    return code
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s: %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        if args.command == "check":
+            return cmd_check(args)
+        return cmd_run(args)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # an internal failure: one line, the traceback on request
+        if os.environ.get("FWFORMATION_DEBUG"):
+            raise
+        print(f"error: internal failure: {type(exc).__name__}: {exc} (set FWFORMATION_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

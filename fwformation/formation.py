@@ -1,0 +1,248 @@
+"""The formation across the whole DAG: ideal slots, initial states, feasibility check.
+
+*Ideal formation.* For a root twist ``xi_0`` held fixed, every agent sits at a
+configuration ``h_i`` relative to the root that never changes: the root at
+``I``; a follower at ``h_i = h_G g_bar_i`` with ``h_G`` the convex combination
+of its parents' ``h`` (eq. 17 is left invariant) and ``R_bar_i`` from Theorem 1
+for the virtual parent's exact twist ``Ad_{h_G^-1} xi_0``. Each agent then flies
+``xi_i = Ad_{h_i^-1} xi_0``, which is nonholonomic by construction. With a
+time-varying reference this is the instantaneous (P-RTI) formation; the rate
+at which ``R_bar_i`` turns adds to the angular speed the follower needs.
+
+*Check.* Per follower: Theorem 2's sufficient bound ``|p_bar| <= c2`` with its
+parent's limits, and the exact requirement over the run: the speeds
+``|tau(t)|`` and angular speeds ``|omega_i(t)|`` of the ideal formation against
+the follower's limits; an ``attitude: identity`` slot must satisfy the exact
+condition of Corollary 1 at every sampled time. A scenario is feasible when
+every exact requirement holds; Theorem 2 is reported beside it (it is only
+sufficient, and across DAG levels it needs ever wider speed ranges).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .feasibility import feasible_attitude, identity_feasible, max_separation, slot_velocity
+from .frames import euler_to_R
+from .lie import adjoint, se3_from_rp, se3_inv, so3_log
+from .topology import convex_combination
+
+__all__ = ["ideal_formation", "initial_configurations", "AgentCheck", "CheckReport", "check_scenario", "sample_times"]
+
+
+def _mv(M, x):
+    return np.einsum("...ij,...j->...i", M, x)
+
+
+def ideal_formation(scn, xi0):
+    """The rigid formation for a fixed root twist.
+
+    Parameters
+    ----------
+    scn : Scenario
+    xi0 : array, shape (..., 6)
+        Root body twist(s).
+
+    Returns
+    -------
+    h : array, shape (..., N, 4, 4)
+        Each agent's configuration relative to the root.
+    xi : array, shape (..., N, 6)
+        Each agent's twist in the formation.
+    xi_G : array, shape (..., N, 6)
+        Each agent's virtual-parent twist (the root's: the reference).
+    R_bar : array, shape (..., N, 3, 3)
+    """
+    dag = scn.dag
+    xi0 = np.asarray(xi0, dtype=float)
+    batch = xi0.shape[:-1]
+    n = dag.n
+    h = np.zeros(batch + (n, 4, 4))
+    xi = np.zeros(batch + (n, 6))
+    xi_G = np.zeros(batch + (n, 6))
+    R_bar = np.zeros(batch + (n, 3, 3))
+    h[..., dag.root, :, :] = np.eye(4)
+    xi[..., dag.root, :] = xi0
+    xi_G[..., dag.root, :] = xi0
+    R_bar[..., dag.root, :, :] = np.eye(3)
+    for k in dag.order:
+        if k == dag.root:
+            continue
+        a = scn.agents[k]
+        par = list(dag.parents[k])
+        hG = convex_combination(h[..., par, :, :], np.broadcast_to(np.asarray(a.weights, float), batch + (len(par) - 1,)))
+        xG = _mv(adjoint(se3_inv(hG)), xi0)
+        if a.attitude == "identity":
+            Rb = np.broadcast_to(np.eye(3), batch + (3, 3))
+        else:
+            Rb, _ = feasible_attitude(xG[..., :3], xG[..., 3:], np.broadcast_to(a.offset_m, batch + (3,)), a.phi_bar_rad, scn.controller.attitude_form)
+        gbar = se3_from_rp(Rb, np.broadcast_to(a.offset_m, batch + (3,)))
+        h[..., k, :, :] = hG @ gbar
+        xi[..., k, :] = _mv(adjoint(se3_inv(gbar)), xG)
+        xi_G[..., k, :] = xG
+        R_bar[..., k, :, :] = Rb
+    return h, xi, xi_G, R_bar
+
+
+def initial_configurations(scn) -> np.ndarray:
+    """Every agent's start: its ideal slot for the reference twist at t = 0, plus its initial error.
+
+    Returns
+    -------
+    array, shape (N, 4, 4)
+        NED world configurations. The position error is added in NED; the
+        attitude error ``R_err = euler_to_R(error)`` multiplies on the right
+        (a rotation in the body frame).
+    """
+    xi0 = scn.reference.twist(0.0)
+    h, _, _, _ = ideal_formation(scn, xi0)
+    g = scn.reference.g0 @ h
+    for k, a in enumerate(scn.agents):
+        g[k, :3, :3] = g[k, :3, :3] @ euler_to_R(*a.initial_attitude_error_rad)
+        g[k, :3, 3] += np.asarray(a.initial_position_error_m)
+    return g
+
+
+def sample_times(scn, max_samples: int = 4001) -> np.ndarray:
+    """The control times ``k dt``, thinned to at most ``max_samples`` (ends included)."""
+    n = scn.n_steps
+    stride = max(1, int(np.ceil(n / (max_samples - 1))))
+    ks = np.arange(0, n + 1, stride)
+    if ks[-1] != n:
+        ks = np.append(ks, n)
+    return ks * scn.dt_s
+
+
+@dataclass
+class AgentCheck:
+    """The feasibility figures of one agent (SI units)."""
+
+    id: str
+    parents: tuple
+    offset_norm_m: float = 0.0
+    c2_m: float | None = None  # Theorem 2 bound with the parent's limits; None when it does not apply
+    theorem2_note: str = ""
+    theorem2_ok: bool | None = None
+    v_required_mps: tuple = (0.0, 0.0)  # min, max over the run
+    omega_required_radps: float = 0.0  # max over the run, P-RTI rate included
+    limits: tuple | None = None  # (alpha, v_lo, v_hi)
+    identity_ok: bool | None = None
+    problems: list = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        return not self.problems
+
+
+@dataclass
+class CheckReport:
+    scenario: str
+    agents: list
+    rti: bool  # the reference twist is constant: every slot is RTI
+
+    @property
+    def feasible(self) -> bool:
+        return all(a.feasible for a in self.agents)
+
+    def to_dict(self) -> dict:
+        return {
+            "scenario": self.scenario,
+            "feasible": self.feasible,
+            "rti": self.rti,
+            "agents": [
+                {
+                    "id": a.id,
+                    "parents": list(a.parents),
+                    "offset_norm_m": a.offset_norm_m,
+                    "theorem2_c2_m": a.c2_m,
+                    "theorem2_ok": a.theorem2_ok,
+                    "theorem2_note": a.theorem2_note,
+                    "v_required_mps": list(a.v_required_mps),
+                    "omega_required_radps": a.omega_required_radps,
+                    "limits": list(a.limits) if a.limits else None,
+                    "identity_ok": a.identity_ok,
+                    "problems": list(a.problems),
+                    "feasible": a.feasible,
+                }
+                for a in self.agents
+            ],
+        }
+
+
+def check_scenario(scn) -> CheckReport:
+    """Nonholonomic and saturation feasibility of every slot over the whole run."""
+    ts = sample_times(scn)
+    xi0 = scn.reference.twist(ts)
+    h, xi, xi_G, R_bar = ideal_formation(scn, xi0)
+    dag = scn.dag
+    rti = scn.reference.is_constant(scn.duration_s)
+    dts = np.diff(ts)
+    out = []
+    for k, a in enumerate(scn.agents):
+        ac = AgentCheck(a.id, a.parents)
+        lim = scn.limits_of(k)
+        ac.limits = (lim.alpha_radps, lim.v_min_mps, lim.v_max_mps) if lim else None
+        # required angular speed: R_bar^T omega_G plus the slot's own turn rate
+        w = xi[:, k, :3].copy()
+        if len(ts) > 1:
+            rate = so3_log(np.swapaxes(R_bar[:-1, k], -1, -2) @ R_bar[1:, k]) / dts[:, None]
+            w[1:] += rate
+        wn = np.linalg.norm(w, axis=-1)
+        v = xi[:, k, 3]
+        ac.v_required_mps = (float(v.min()), float(v.max()))
+        ac.omega_required_radps = float(wn.max())
+        if k == dag.root:
+            if lim:
+                _limit_problems(ac, ts, v, wn, lim, "the reference")
+            out.append(ac)
+            continue
+        ac.offset_norm_m = float(np.linalg.norm(a.offset_m))
+        tau = slot_velocity(xi_G[:, k, :3], xi_G[:, k, 3:], np.broadcast_to(a.offset_m, (len(ts), 3)))
+        tn = np.linalg.norm(tau, axis=-1)
+        if np.any(tn < 1e-6):
+            i = int(np.argmin(tn))
+            ac.problems.append(f"the slot does not move at t = {ts[i]:g} s (omega_G x p_bar + v_G = 0): no attitude is feasible")
+        if a.attitude == "identity":
+            ok = identity_feasible(xi_G[:, k, :3], np.broadcast_to(a.offset_m, (len(ts), 3)), xi_G[:, k, 3:], tol=1e-6)
+            ac.identity_ok = bool(np.all(ok))
+            if not ac.identity_ok:
+                i = int(np.argmin(ok))
+                res = tau[i, 1:]
+                ac.problems.append(
+                    f"attitude: identity is not feasible at t = {ts[i]:g} s: the slot moves sideways at "
+                    f"({res[0]:.3g}, {res[1]:.3g}) m/s in the parent's y, z (Corollary 1 needs (omega x p_bar)_y,z = 0)"
+                )
+        # Theorem 2 with the parent's speed range (the virtual parent's, when several:
+        # the union of theirs) and the formation's angular-speed bound, the
+        # leader's alpha: in an RTI formation every agent turns at |omega_L|
+        # (Theorem 2, part 1), whatever authority its own saturation leaves it.
+        plims = [scn.limits_of(p) for p in dag.parents[k]]
+        root_lim = scn.limits_of(dag.root)
+        if lim and root_lim and all(plims):
+            alpha_p = root_lim.alpha_radps
+            lo_p, hi_p = min(p.v_min_mps for p in plims), max(p.v_max_mps for p in plims)
+            try:
+                ac.c2_m = max_separation(alpha_p, (lo_p, hi_p), (lim.v_min_mps, lim.v_max_mps))
+                ac.theorem2_ok = ac.offset_norm_m <= ac.c2_m
+                if not ac.theorem2_ok:
+                    ac.theorem2_note = f"|p_bar| = {ac.offset_norm_m:.3g} m > c2 = {ac.c2_m:.3g} m"
+            except ValueError as exc:
+                ac.theorem2_note = f"Theorem 2 does not apply: {exc}"
+        if lim:
+            _limit_problems(ac, ts, v, wn, lim, "the slot")
+        out.append(ac)
+    return CheckReport(scn.name, out, rti)
+
+
+def _limit_problems(ac: AgentCheck, ts, v, wn, lim, what):
+    if v.max() > lim.v_max_mps + 1e-9:
+        i = int(np.argmax(v))
+        ac.problems.append(f"{what} needs {v[i]:.4g} m/s at t = {ts[i]:g} s, above v_max = {lim.v_max_mps:g} m/s")
+    if v.min() < lim.v_min_mps - 1e-9:
+        i = int(np.argmin(v))
+        ac.problems.append(f"{what} needs {v[i]:.4g} m/s at t = {ts[i]:g} s, below v_min = {lim.v_min_mps:g} m/s")
+    if wn.max() > lim.alpha_radps + 1e-9:
+        i = int(np.argmax(wn))
+        ac.problems.append(f"{what} needs |omega| = {wn[i]:.4g} rad/s at t = {ts[i]:g} s, above alpha = {lim.alpha_radps:g} rad/s")

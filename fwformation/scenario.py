@@ -1,0 +1,532 @@
+"""Scenario files: the only reader of YAML, and its validation.
+
+YAML is read with PyYAML's safe loader (no tags, no objects); expressions are
+compiled by :mod:`fwformation.reference` (interpreted, never executed). Every
+problem raises :class:`ScenarioError` carrying the file, the dotted key path
+(``agents[2].parents[0]``), a message and, where the parser knows it, the line.
+
+The format (SI units; angles in degrees only in keys named ``*_deg``)::
+
+    name: paper-5-helix
+    duration: 60.0                 # s
+    dt: 0.01                       # s, control (and kinematic integration) step
+    seed: 0
+    reference:                     # the root's body twist
+      v: 20.0                      # m/s, number or expression in t
+      omega: [0.0, 0.02, 0.1]      # rad/s, numbers or expressions in t
+      # or: segments: [{until: 20, omega: [...], v: ...}, {omega: [...]}]
+      initial: {position: [0, 0, -100], euler_deg: [0, 0, 90]}
+    controller: {kp: 0.5, ka: 1.0, virtual_parent_twist: exact, prti_feedforward: none}
+    limits:
+      leader:   {alpha: 0.3, v: [18, 22]}    # rad/s, m/s
+      follower: {alpha: 0.3, v: [14, 26]}
+    agents:
+      - {id: L, parents: []}
+      - {id: F1, parents: [L], offset: [-20, -20, 0], phi_deg: 0,
+         initial_error: {position: [5, -3, 2], euler_deg: [0, 5, -10]}}
+      - {id: F3, parents: [F1, F2], weights: [0.5], offset: [-20, 0, 0]}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .control import Limits
+from .frames import euler_to_R
+from .lie import se3_from_rp
+from .reference import ExpressionError, Reference, Segment, compile_expression
+from .topology import Dag, TopologyError, build_dag
+
+__all__ = [
+    "ScenarioError",
+    "AgentSpec",
+    "ControllerSpec",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "bundled_dir",
+    "resolve_scenario_path",
+]
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario input: ``FILE: path.to.key: message (line N)``."""
+
+    def __init__(self, file: str, path: str, message: str, line: int | None = None):
+        self.file, self.path, self.message, self.line = file, path, message, line
+        where = f" (line {line})" if line else ""
+        key = f"{path}: " if path else ""
+        super().__init__(f"{file}: {key}{message}{where}")
+
+
+# ------------------------------------------------------------ YAML with lines
+class _Map(dict):
+    lines: dict
+    line: int
+
+
+class _Seq(list):
+    lines: list
+    line: int
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe loader that remembers line numbers and rejects duplicate keys."""
+
+
+def _construct_map(loader, node):
+    out = _Map()
+    out.lines, out.line = {}, node.start_mark.line + 1
+    for knode, vnode in node.value:
+        key = loader.construct_object(knode, deep=True)
+        if not isinstance(key, (str, int, float, bool)) or key is None:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"unsupported key {key!r}", knode.start_mark
+            )
+        if key in out:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", knode.start_mark
+            )
+        out[key] = loader.construct_object(vnode, deep=True)
+        out.lines[key] = knode.start_mark.line + 1
+    return out
+
+
+def _construct_seq(loader, node):
+    out = _Seq(loader.construct_object(v, deep=True) for v in node.value)
+    out.lines = [v.start_mark.line + 1 for v in node.value]
+    out.line = node.start_mark.line + 1
+    return out
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_map)
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_seq)
+
+
+# -------------------------------------------------------------- data classes
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent. For the root, ``parents`` is empty and the slot is the reference itself."""
+
+    id: str
+    parents: tuple = ()
+    weights: tuple = ()  # lambda_1..lambda_{M-1} of eq. (17)
+    offset_m: tuple = (0.0, 0.0, 0.0)  # p_bar in the (virtual) parent's body frame, FRD
+    phi_bar_rad: float = 0.0  # the free relative roll of Theorem 1
+    attitude: str = "theorem1"  # or "identity" (Corollary 1)
+    initial_position_error_m: tuple = (0.0, 0.0, 0.0)  # NED, added to the slot position
+    initial_attitude_error_rad: tuple = (0.0, 0.0, 0.0)  # (phi, theta, psi), applied in the body frame
+    limits: Limits | None = None  # per-agent override
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Gains and the choices between the paper's forms and the corrected ones."""
+
+    kp: float = 0.5
+    ka: float = 1.0
+    virtual_parent_twist: str = "exact"  # or "linear" (the paper's Lemma 1)
+    prti_feedforward: str = "none"  # or "finite_difference" (the slot's own twist)
+    attitude_form: str = "atan2"  # or "paper" (Theorem 1's plain arctan)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario, SI units throughout."""
+
+    name: str
+    duration_s: float
+    dt_s: float
+    reference: Reference
+    controller: ControllerSpec
+    leader_limits: Limits | None
+    follower_limits: Limits | None
+    agents: tuple
+    dag: Dag
+    seed: int = 0
+    source: str = "<scenario>"
+    description: str = ""
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps, ``round(duration / dt)``."""
+        return int(round(self.duration_s / self.dt_s))
+
+    def limits_of(self, k: int) -> Limits | None:
+        """The input bounds of agent ``k`` (its own, else leader's for the root, follower's otherwise)."""
+        a = self.agents[k]
+        if a.limits is not None:
+            return a.limits
+        return self.leader_limits if k == self.dag.root else self.follower_limits
+
+    def with_duration(self, duration_s: float) -> "Scenario":
+        """A copy with another duration (the CLI's ``--duration``)."""
+        if not (duration_s > 0 and math.isfinite(duration_s)):
+            raise ScenarioError(self.source, "duration", f"must be a positive number of seconds, got {duration_s!r}")
+        return replace(self, duration_s=float(duration_s))
+
+    def with_seed(self, seed: int) -> "Scenario":
+        return replace(self, seed=int(seed))
+
+
+# ---------------------------------------------------------------- validation
+class _V:
+    """Validation helpers bound to one file."""
+
+    def __init__(self, file: str):
+        self.file = file
+
+    def fail(self, path, msg, line=None):
+        raise ScenarioError(self.file, path, msg, line)
+
+    @staticmethod
+    def line_of(container, key):
+        if isinstance(container, _Map):
+            return container.lines.get(key, container.line)
+        if isinstance(container, _Seq) and isinstance(key, int) and key < len(container.lines):
+            return container.lines[key]
+        return getattr(container, "line", None)
+
+    def mapping(self, value, path, allowed, required=(), line=None):
+        if not isinstance(value, dict):
+            self.fail(path, f"must be a mapping, got {_kind(value)}", line)
+        for k in value:
+            if k not in allowed:
+                self.fail(
+                    _join(path, k),
+                    f"unknown key (allowed: {', '.join(allowed)})",
+                    self.line_of(value, k),
+                )
+        for k in required:
+            if k not in value:
+                self.fail(_join(path, k), "missing required key", getattr(value, "line", line))
+        return value
+
+    def number(self, container, key, path, *, positive=False, nonneg=False, default=None, lo=None, hi=None):
+        line = self.line_of(container, key)
+        if not _has(container, key):
+            if default is None:
+                self.fail(path, "missing required key", getattr(container, "line", None))
+            return default
+        v = container[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(path, f"must be a number, got {_kind(v)}", line)
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(path, f"must be finite, got {v}", line)
+        if positive and v <= 0:
+            self.fail(path, f"must be positive, got {v:g}", line)
+        if nonneg and v < 0:
+            self.fail(path, f"must not be negative, got {v:g}", line)
+        if lo is not None and v < lo:
+            self.fail(path, f"must be >= {lo:g}, got {v:g}", line)
+        if hi is not None and v > hi:
+            self.fail(path, f"must be <= {hi:g}, got {v:g}", line)
+        return v
+
+    def vector(self, container, key, path, n=3, default=None):
+        line = self.line_of(container, key)
+        if key not in container:
+            if default is None:
+                self.fail(path, "missing required key", getattr(container, "line", None))
+            return tuple(default)
+        v = container[key]
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(path, f"must be a list of {n} numbers, got {_kind(v)}", line)
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+                self.fail(f"{path}[{i}]", f"must be a finite number, got {_kind(x)}", self.line_of(v, i))
+            out.append(float(x))
+        return tuple(out)
+
+    def choice(self, container, key, path, options, default):
+        if key not in container:
+            return default
+        v = container[key]
+        if v not in options:
+            self.fail(path, f"must be one of {', '.join(options)}, got {v!r}", self.line_of(container, key))
+        return v
+
+    def expr(self, container, key, path):
+        try:
+            return compile_expression(container[key])
+        except ExpressionError as exc:
+            self.fail(path, str(exc), self.line_of(container, key))
+
+
+def _has(container, key):
+    if isinstance(container, list):
+        return isinstance(key, int) and 0 <= key < len(container)
+    return key in container
+
+
+def _join(path, key):
+    return f"{path}.{key}" if path else str(key)
+
+
+def _kind(v):
+    if v is None:
+        return "nothing (null)"
+    if isinstance(v, bool):
+        return f"a boolean ({v})"
+    if isinstance(v, (int, float)):
+        return f"the number {v!r}"
+    if isinstance(v, str):
+        return f"the string {v!r}"
+    if isinstance(v, list):
+        return f"a list of {len(v)}"
+    if isinstance(v, dict):
+        return "a mapping"
+    return type(v).__name__
+
+
+def _limits(v: _V, node, path, line=None) -> Limits:
+    v.mapping(node, path, ("alpha", "v"), ("alpha", "v"), line)
+    alpha = v.number(node, "alpha", f"{path}.alpha", positive=True)
+    lo, hi = v.vector(node, "v", f"{path}.v", n=2)
+    if not (0 < lo < hi):
+        v.fail(f"{path}.v", f"must be [lo, hi] with 0 < lo < hi, got [{lo:g}, {hi:g}]", v.line_of(node, "v"))
+    return Limits(alpha, lo, hi)
+
+
+def _omega_list(v: _V, node, key, path):
+    line = v.line_of(node, key)
+    om = node[key]
+    if not isinstance(om, list) or len(om) != 3:
+        v.fail(path, f"must be a list of 3 numbers or expressions in t, got {_kind(om)}", line)
+    return tuple(v.expr(om, i, f"{path}[{i}]") for i in range(3))
+
+
+def _reference(v: _V, node, path, duration) -> Reference:
+    v.mapping(node, path, ("v", "omega", "segments", "initial"), ("v", "initial"))
+    if ("omega" in node) == ("segments" in node):
+        v.fail(path, "give exactly one of 'omega' (one twist) or 'segments' (a schedule)", node.line)
+    speed = v.expr(node, "v", f"{path}.v")
+    segs = []
+    if "omega" in node:
+        segs.append(Segment(None, _omega_list(v, node, "omega", f"{path}.omega"), speed))
+    else:
+        seq = node["segments"]
+        if not isinstance(seq, list) or not seq:
+            v.fail(f"{path}.segments", "must be a non-empty list of segments", v.line_of(node, "segments"))
+        prev = -math.inf
+        for i, s in enumerate(seq):
+            sp = f"{path}.segments[{i}]"
+            v.mapping(s, sp, ("until", "omega", "v"), ("omega",), v.line_of(seq, i))
+            last = i == len(seq) - 1
+            if "until" in s:
+                until = v.number(s, "until", f"{sp}.until")
+                if until <= prev:
+                    v.fail(f"{sp}.until", f"must increase from segment to segment ({until:g} <= {prev:g})", v.line_of(s, "until"))
+                prev = until
+            elif not last:
+                v.fail(f"{sp}.until", "missing: only the last segment may omit 'until'", s.line)
+            else:
+                until = None
+            seg_v = v.expr(s, "v", f"{sp}.v") if "v" in s else speed
+            segs.append(Segment(until, _omega_list(v, s, "omega", f"{sp}.omega"), seg_v))
+        if segs[-1].until_s is not None and segs[-1].until_s < duration:
+            v.fail(
+                f"{path}.segments[{len(seq) - 1}].until",
+                f"the schedule ends at t = {segs[-1].until_s:g} s before the duration {duration:g} s; "
+                "omit 'until' on the last segment",
+                v.line_of(seq[-1], "until"),
+            )
+    init = v.mapping(node["initial"], f"{path}.initial", ("position", "euler_deg"), ("position",), v.line_of(node, "initial"))
+    pos = v.vector(init, "position", f"{path}.initial.position")
+    eul = np.radians(v.vector(init, "euler_deg", f"{path}.initial.euler_deg", default=(0, 0, 0)))
+    ref = Reference(segs, se3_from_rp(euler_to_R(*eul), pos))
+    # every entry must be finite over the run, and v positive (a fixed wing cannot hover)
+    ts = np.linspace(0.0, duration, 2001)
+    xs = ref.twist(ts)
+    bad = ~np.isfinite(xs)
+    if bad.any():
+        k, c = np.argwhere(bad)[0]
+        v.fail(path, f"the {['omega[0]', 'omega[1]', 'omega[2]', 'v'][min(c, 3)]} expression is not finite at t = {ts[k]:g} s", node.line)
+    if np.any(xs[:, 3] <= 0):
+        k = int(np.argmax(xs[:, 3] <= 0))
+        v.fail(f"{path}.v", f"the reference speed must stay positive, it is {xs[k, 3]:g} m/s at t = {ts[k]:g} s", v.line_of(node, "v"))
+    return ref
+
+
+def _agent(v: _V, node, path, line) -> tuple[AgentSpec, list]:
+    allowed = ("id", "parents", "weights", "offset", "phi_deg", "attitude", "initial_error", "limits")
+    v.mapping(node, path, allowed, ("id",), line)
+    aid = node["id"]
+    if isinstance(aid, bool) or not isinstance(aid, (str, int)) or str(aid).strip() == "" or "," in str(aid):
+        v.fail(f"{path}.id", f"must be a non-empty name without commas, got {_kind(aid)}", v.line_of(node, "id"))
+    aid = str(aid)
+    parents = node.get("parents", [])
+    if not isinstance(parents, list):
+        v.fail(f"{path}.parents", f"must be a list of agent ids, got {_kind(parents)}", v.line_of(node, "parents"))
+    parents = [str(p) for p in parents]
+    m = len(parents)
+    if m == 0:
+        for k in ("weights", "offset", "phi_deg", "attitude"):
+            if k in node:
+                v.fail(f"{path}.{k}", "the root (no parents) tracks the reference itself and takes no slot", v.line_of(node, k))
+        offset, phi, att, weights = (0.0, 0.0, 0.0), 0.0, "identity", ()
+    else:
+        offset = v.vector(node, "offset", f"{path}.offset")
+        phi = math.radians(v.number(node, "phi_deg", f"{path}.phi_deg", default=0.0, lo=-180.0, hi=180.0))
+        att = v.choice(node, "attitude", f"{path}.attitude", ("theorem1", "identity"), "theorem1")
+        if "weights" in node:
+            w = node["weights"]
+            wl = v.line_of(node, "weights")
+            if not isinstance(w, list) or len(w) != m - 1:
+                v.fail(f"{path}.weights", f"must be a list of {m - 1} numbers for {m} parents (lambda_1..lambda_{m - 1} of eq. 17), got {_kind(w)}", wl)
+            weights = tuple(v.number(w, i, f"{path}.weights[{i}]", lo=0.0, hi=1.0) for i in range(m - 1))
+        else:  # equal weights: lambda_k = 1/(k+1) averages the k+1 parents seen so far
+            weights = tuple(1.0 / (k + 2) for k in range(m - 1))
+    pe, ae = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    if "initial_error" in node:
+        ie = v.mapping(node["initial_error"], f"{path}.initial_error", ("position", "euler_deg"), (), v.line_of(node, "initial_error"))
+        pe = v.vector(ie, "position", f"{path}.initial_error.position", default=(0, 0, 0))
+        ae = tuple(math.radians(x) for x in v.vector(ie, "euler_deg", f"{path}.initial_error.euler_deg", default=(0, 0, 0)))
+    lim = _limits(v, node["limits"], f"{path}.limits", v.line_of(node, "limits")) if "limits" in node else None
+    return AgentSpec(aid, tuple(parents), weights, offset, phi, att, pe, ae, lim), parents
+
+
+TOP_KEYS = ("name", "description", "duration", "dt", "seed", "reference", "controller", "limits", "agents")
+
+
+def parse_scenario(data, file: str = "<scenario>") -> Scenario:
+    """Validate a scenario already read from YAML (a mapping) and build it."""
+    v = _V(file)
+    v.mapping(data, "", TOP_KEYS, ("duration", "dt", "reference", "agents"), getattr(data, "line", None))
+    name = data.get("name", Path(file).stem)
+    if not isinstance(name, str) or not name.strip():
+        v.fail("name", f"must be a non-empty string, got {_kind(name)}", v.line_of(data, "name"))
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        v.fail("description", f"must be a string, got {_kind(description)}", v.line_of(data, "description"))
+    duration = v.number(data, "duration", "duration", positive=True)
+    dt = v.number(data, "dt", "dt", positive=True)
+    if dt > duration:
+        v.fail("dt", f"must not exceed the duration ({dt:g} > {duration:g} s)", v.line_of(data, "dt"))
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        v.fail("duration", f"must be a whole number of steps dt = {dt:g} s (duration/dt = {steps:.6g})", v.line_of(data, "duration"))
+    if "seed" in data:
+        seed = data["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            v.fail("seed", f"must be a non-negative integer, got {_kind(seed)}", v.line_of(data, "seed"))
+    else:
+        seed = 0
+    ref = _reference(v, data["reference"], "reference", duration)
+    ctrl = ControllerSpec()
+    if "controller" in data:
+        c = v.mapping(data["controller"], "controller", ("kp", "ka", "virtual_parent_twist", "prti_feedforward", "attitude_form"), (), v.line_of(data, "controller"))
+        ctrl = ControllerSpec(
+            kp=v.number(c, "kp", "controller.kp", positive=True, default=ctrl.kp),
+            ka=v.number(c, "ka", "controller.ka", positive=True, default=ctrl.ka),
+            virtual_parent_twist=v.choice(c, "virtual_parent_twist", "controller.virtual_parent_twist", ("exact", "linear"), ctrl.virtual_parent_twist),
+            prti_feedforward=v.choice(c, "prti_feedforward", "controller.prti_feedforward", ("none", "finite_difference"), ctrl.prti_feedforward),
+            attitude_form=v.choice(c, "attitude_form", "controller.attitude_form", ("atan2", "paper"), ctrl.attitude_form),
+        )
+    lead = foll = None
+    if "limits" in data:
+        lm = v.mapping(data["limits"], "limits", ("leader", "follower"), (), v.line_of(data, "limits"))
+        if "leader" in lm:
+            lead = _limits(v, lm["leader"], "limits.leader", v.line_of(lm, "leader"))
+        if "follower" in lm:
+            foll = _limits(v, lm["follower"], "limits.follower", v.line_of(lm, "follower"))
+    agents_node = data["agents"]
+    if not isinstance(agents_node, list) or not agents_node:
+        v.fail("agents", f"must be a non-empty list of agents, got {_kind(agents_node)}", v.line_of(data, "agents"))
+    specs, parents = [], []
+    for i, a in enumerate(agents_node):
+        spec, par = _agent(v, a, f"agents[{i}]", v.line_of(agents_node, i))
+        specs.append(spec)
+        parents.append(par)
+    try:
+        dag = build_dag([s.id for s in specs], parents, "agents")
+    except TopologyError as exc:
+        line = None
+        idx = exc.path[len("agents["):].split("]")[0] if exc.path.startswith("agents[") else ""
+        if idx.isdigit() and int(idx) < len(agents_node):
+            node = agents_node[int(idx)]
+            line = v.line_of(node, "parents") if isinstance(node, dict) else None
+        raise ScenarioError(file, exc.path, exc.message, line) from None
+    return Scenario(
+        name=name.strip(),
+        duration_s=duration,
+        dt_s=dt,
+        reference=ref,
+        controller=ctrl,
+        leader_limits=lead,
+        follower_limits=foll,
+        agents=tuple(specs),
+        dag=dag,
+        seed=seed,
+        source=file,
+        description=description,
+        raw=data,
+    )
+
+
+def load_scenario(path) -> Scenario:
+    """Read and validate a scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        A missing or unreadable file, YAML syntax, or any invalid content.
+    """
+    file = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(file, "", "no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(file, "", "is a directory, not a scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(file, "", f"cannot read: {exc}") from None
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark else None
+        raise ScenarioError(file, "", f"YAML: {exc.problem or exc.context}", line) from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(file, "", f"YAML: {exc}") from None
+    if data is None:
+        raise ScenarioError(file, "", "the file is empty")
+    if not isinstance(data, dict):
+        raise ScenarioError(file, "", f"the top level must be a mapping, got {_kind(data)}")
+    return parse_scenario(data, file)
+
+
+# ------------------------------------------------------------ bundled files
+def bundled_dir(kind: str) -> Path:
+    """The directory of the bundled ``scenarios`` or ``aircraft``.
+
+    Installed from a wheel they sit in ``fwformation/_data/<kind>``; in a source
+    checkout (or an editable install) they are the repository's top-level folders.
+    """
+    here = Path(__file__).resolve().parent
+    installed = here / "_data" / kind
+    if installed.is_dir():
+        return installed
+    return here.parent / kind
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """A path as given if it exists, else the bundled scenario of that name (``paper_5_helix``)."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    if p.suffix in ("", ".yaml", ".yml") and len(p.parts) == 1:
+        stem = p.stem if p.suffix else p.name
+        for ext in (".yaml", ".yml"):
+            cand = bundled_dir("scenarios") / f"{stem}{ext}"
+            if cand.is_file():
+                return cand
+    return p

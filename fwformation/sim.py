@@ -1,0 +1,324 @@
+"""The one lockstep loop, written once for every backend.
+
+Per control step ``t_k = k dt``:
+
+1. the root tracks the reference (``g_bar = I``) with the Theorem 3 law;
+2. level by level down the DAG, each follower's virtual parent is the convex
+   combination of its parents' *current* configurations, with their twists of
+   this step (the commands they were just given, or what a backend measured),
+   its slot attitude ``R_bar(t)`` comes from Theorem 1 for that twist (P-RTI:
+   recomputed every step) and its command from Theorem 3, then saturation;
+3. the backend advances every agent by ``dt`` (``backend.step(commands)``) and
+   the reference is integrated the same way, ``g_ref <- g_ref exp(dt xi_ref)``.
+
+The recorder keeps every step in preallocated arrays; a fault (a non-finite
+state, an infeasible slot, a backend's own fault) or Ctrl-C ends the run with
+every row up to then and a status that says what happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .control import rti_control, saturate
+from .feasibility import feasible_attitude
+from .formation import initial_configurations
+from .frames import R_to_euler
+from .lie import se3_exp, se3_from_rp, se3_inv, so3_log
+from .topology import convex_combination_twist
+
+__all__ = [
+    "SimulationFault",
+    "BackendState",
+    "Backend",
+    "FormationController",
+    "ControlOutput",
+    "Recording",
+    "simulate",
+]
+
+log = logging.getLogger(__name__)
+
+
+class SimulationFault(RuntimeError):
+    """A fault during a run: ends it cleanly; ``agent`` names who, when known."""
+
+    def __init__(self, message: str, agent: str | None = None):
+        super().__init__(message)
+        self.agent = agent
+
+
+@dataclass
+class BackendState:
+    """What a backend returns after each step.
+
+    Attributes
+    ----------
+    g : array, shape (N, 4, 4)
+        Each agent's controlled frame in the shared NED frame.
+    xi : array, shape (N, 6) or None
+        Measured body twists of the controlled frames, if the backend has them;
+        ``None`` lets parents pass on the commands they were given (kinematic).
+    extras : dict of str -> array, shape (N,)
+        Backend-specific per-agent signals, recorded as extra CSV columns.
+    """
+
+    g: np.ndarray
+    xi: np.ndarray | None = None
+    extras: dict = field(default_factory=dict)
+
+
+class Backend(Protocol):
+    """The narrow interface every backend implements."""
+
+    name: str
+
+    def start(self, scenario, g0: np.ndarray) -> BackendState: ...
+
+    def step(self, commands: np.ndarray) -> BackendState: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class ControlOutput:
+    cmd: np.ndarray  # (N, 6) saturated commands (omega, v)
+    raw: np.ndarray  # (N, 6) before saturation
+    active: np.ndarray  # (N,) saturation active
+    pos_err_m: np.ndarray  # (N,)
+    att_err_rad: np.ndarray  # (N,)
+    R_bar: np.ndarray  # (N, 3, 3)
+
+
+class FormationController:
+    """Theorem 3 for the whole DAG, batched per (level, number of parents).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    """
+
+    def __init__(self, scenario):
+        self.scn = scenario
+        dag = scenario.dag
+        c = scenario.controller
+        n = dag.n
+        self.n = n
+        self.root = dag.root
+        self.kp, self.ka = c.kp, c.ka
+        self.method = c.virtual_parent_twist
+        self.form = c.attitude_form
+        self.prti = c.prti_feedforward == "finite_difference"
+        inf = np.inf
+        lims = [scenario.limits_of(k) for k in range(n)]
+        self.alpha = np.array([l.alpha_radps if l else inf for l in lims])
+        self.vmin = np.array([l.v_min_mps if l else -inf for l in lims])
+        self.vmax = np.array([l.v_max_mps if l else inf for l in lims])
+        self.groups = []  # (idx (n,), parents (n, M), lambdas (n, M-1), p_bar (n,3), phi (n,), identity (n,))
+        for lv in dag.levels[1:]:
+            by_m: dict = {}
+            for k in lv:
+                by_m.setdefault(len(dag.parents[k]), []).append(k)
+            for m, ks in sorted(by_m.items()):
+                ks = np.array(ks)
+                ag = [scenario.agents[k] for k in ks]
+                self.groups.append(
+                    (
+                        ks,
+                        np.array([dag.parents[k] for k in ks]),
+                        np.array([a.weights for a in ag], dtype=float).reshape(len(ks), m - 1),
+                        np.array([a.offset_m for a in ag], dtype=float),
+                        np.array([a.phi_bar_rad for a in ag], dtype=float),
+                        np.array([a.attitude == "identity" for a in ag]),
+                    )
+                )
+        self.dt = scenario.dt_s
+        self.reset()
+
+    def reset(self):
+        self._R_prev = None
+
+    def step(self, g_ref, xi_ref, g, xi_measured=None) -> ControlOutput:
+        """Commands for every agent at one instant.
+
+        Parameters
+        ----------
+        g_ref : array, shape (4, 4)
+            The reference's configuration.
+        xi_ref : array, shape (6,)
+            The reference's twist now.
+        g : array, shape (N, 4, 4)
+            The agents' controlled frames.
+        xi_measured : array, shape (N, 6), optional
+            Measured twists to use as the parents' twists; by default each
+            parent's command of this step.
+        """
+        n = self.n
+        cmd = np.zeros((n, 6))
+        raw = np.zeros((n, 6))
+        active = np.zeros(n, dtype=bool)
+        pos_err = np.zeros(n)
+        att_err = np.zeros(n)
+        R_bar = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        r = self.root
+        raw[r] = rti_control(g_ref, xi_ref, g[r], np.eye(4), self.kp, self.ka)
+        c, a = saturate(raw[r], (self.alpha[r], self.vmin[r], self.vmax[r]))
+        cmd[r], active[r] = c, a
+        e = se3_inv(g_ref) @ g[r]
+        pos_err[r] = np.linalg.norm(e[:3, 3])
+        att_err[r] = np.linalg.norm(so3_log(e[:3, :3]))
+        src = cmd if xi_measured is None else xi_measured
+        for idx, par, lam, pbar, phi, ident in self.groups:
+            gs = g[par]
+            if par.shape[1] == 1:
+                gG, xG = gs[:, 0], src[par[:, 0]]
+            else:
+                gG, xG = convex_combination_twist(gs, src[par], lam, self.method)
+            try:
+                Rb, _ = feasible_attitude(xG[:, :3], xG[:, 3:], pbar, phi, self.form)
+            except ValueError as exc:
+                raise SimulationFault(str(exc), self.scn.agents[int(idx[0])].id) from None
+            if ident.any():
+                Rb[ident] = np.eye(3)
+            R_bar[idx] = Rb
+            gbar = se3_from_rp(Rb, pbar)
+            xi_bar = None
+            if self.prti and self._R_prev is not None:
+                xi_bar = np.zeros((len(idx), 6))
+                xi_bar[:, :3] = so3_log(np.swapaxes(self._R_prev[idx], -1, -2) @ Rb) / self.dt
+            u = rti_control(gG, xG, g[idx], gbar, self.kp, self.ka, xi_bar)
+            raw[idx] = u
+            c, a = saturate(u, (self.alpha[idx], self.vmin[idx], self.vmax[idx]))
+            cmd[idx], active[idx] = c, a
+            e = se3_inv(gG @ gbar) @ g[idx]
+            pos_err[idx] = np.linalg.norm(e[:, :3, 3], axis=-1)
+            att_err[idx] = np.linalg.norm(so3_log(e[:, :3, :3]), axis=-1)
+        self._R_prev = R_bar
+        return ControlOutput(cmd, raw, active, pos_err, att_err, R_bar)
+
+
+@dataclass
+class Recording:
+    """Everything a run recorded, one row per control step that was reached.
+
+    Arrays have a leading time dimension of length ``n_rows``.
+    """
+
+    backend: str
+    ids: tuple
+    root: int
+    t: np.ndarray
+    g: np.ndarray  # (T, N, 4, 4)
+    cmd: np.ndarray  # (T, N, 6)
+    active: np.ndarray  # (T, N)
+    pos_err_m: np.ndarray  # (T, N)
+    att_err_rad: np.ndarray  # (T, N)
+    extras: dict  # name -> (T, N)
+    status: str = "ok"  # ok | fault | interrupted
+    message: str = ""
+    fault_agent: str | None = None
+    fault_time_s: float | None = None
+    wall_s: float = 0.0
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.t)
+
+    def euler(self) -> np.ndarray:
+        """(T, N, 3) roll, pitch, yaw of the controlled frames (rad)."""
+        return R_to_euler(self.g[..., :3, :3])
+
+    def relative_to_root(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each agent in the root's body frame: Euler angles (T, N, 3) and position (T, N, 3)."""
+        h = se3_inv(self.g[:, self.root][:, None]) @ self.g
+        return R_to_euler(h[..., :3, :3]), h[..., :3, 3]
+
+
+def simulate(scenario, backend, progress: Callable[[int], None] | None = None) -> Recording:
+    """Run a scenario on a backend.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    backend : Backend
+    progress : callable, optional
+        Called with the number of steps done since the last call.
+
+    Returns
+    -------
+    Recording
+        Always returned, also after a fault or Ctrl-C (``status`` says which).
+    """
+    scn = scenario
+    K = scn.n_steps
+    dt = scn.dt_s
+    n = scn.dag.n
+    ts = np.arange(K + 1) * dt
+    xi_ref = scn.reference.twist(ts)
+    g_all = np.zeros((K + 1, n, 4, 4))
+    cmd_all = np.zeros((K + 1, n, 6))
+    act_all = np.zeros((K + 1, n), dtype=bool)
+    pe_all = np.zeros((K + 1, n))
+    ae_all = np.zeros((K + 1, n))
+    extras: dict = {}
+    ctrl = FormationController(scn)
+    status, message, who, when = "ok", "", None, None
+    rows = 0
+    t0 = time.perf_counter()
+    g_ref = scn.reference.g0.copy()
+    try:
+        state = backend.start(scn, initial_configurations(scn))
+        for k in range(K + 1):
+            g = state.g
+            if not np.all(np.isfinite(g)):
+                bad = int(np.argmax(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
+                raise SimulationFault("the state is not finite (NaN)", scn.agents[bad].id)
+            out = ctrl.step(g_ref, xi_ref[k], g, state.xi)
+            g_all[k] = g
+            cmd_all[k] = out.cmd
+            act_all[k] = out.active
+            pe_all[k] = out.pos_err_m
+            ae_all[k] = out.att_err_rad
+            for name, val in state.extras.items():
+                if name not in extras:
+                    extras[name] = np.full((K + 1, n), np.nan)
+                extras[name][k] = val
+            rows = k + 1
+            if k == K:
+                break
+            state = backend.step(out.cmd)
+            g_ref = g_ref @ se3_exp(dt * xi_ref[k])
+            if progress is not None and (k + 1) % 100 == 0:
+                progress(100)
+    except SimulationFault as exc:
+        status, message, who = "fault", str(exc), exc.agent
+        when = rows * dt if rows else 0.0
+        log.warning("run ended at t = %.3f s: %s%s", when, message, f" ({who})" if who else "")
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user (Ctrl-C)"
+        when = max(rows - 1, 0) * dt
+        log.warning("run interrupted at t = %.3f s", when)
+    finally:
+        backend.close()
+    return Recording(
+        backend=backend.name,
+        ids=scn.dag.ids,
+        root=scn.dag.root,
+        t=ts[:rows],
+        g=g_all[:rows],
+        cmd=cmd_all[:rows],
+        active=act_all[:rows],
+        pos_err_m=pe_all[:rows],
+        att_err_rad=ae_all[:rows],
+        extras={k: v[:rows] for k, v in extras.items()},
+        status=status,
+        message=message,
+        fault_agent=who,
+        fault_time_s=when,
+        wall_s=time.perf_counter() - t0,
+    )
