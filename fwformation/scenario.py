@@ -16,7 +16,7 @@ The format (SI units; angles in degrees only in keys named ``*_deg``)::
       omega: [0.0, 0.02, 0.1]      # rad/s, numbers or expressions in t
       # or: segments: [{until: 20, omega: [...], v: ...}, {omega: [...]}]
       initial: {position: [0, 0, -100], euler_deg: [0, 0, 90]}
-    controller: {kp: 0.5, ka: 1.0, virtual_parent_twist: exact, prti_feedforward: none}
+    controller: {kp: 0.5, ka: 1.0, virtual_parent_twist: exact, prti_feedforward: finite_difference}
     limits:
       leader:   {alpha: 0.3, v: [18, 22]}    # rad/s, m/s
       follower: {alpha: 0.3, v: [14, 26]}
@@ -131,7 +131,7 @@ class ControllerSpec:
     kp: float = 0.5
     ka: float = 1.0
     virtual_parent_twist: str = "exact"  # or "linear" (the paper's Lemma 1)
-    prti_feedforward: str = "none"  # or "finite_difference" (the slot's own twist)
+    prti_feedforward: str = "finite_difference"  # or "none" (the paper's eq. 21: no slot twist)
     attitude_form: str = "atan2"  # or "paper" (Theorem 1's plain arctan)
 
 

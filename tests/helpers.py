@@ -1,0 +1,43 @@
+"""Small shared helpers for the tests (scenario text, CLI runs in-process)."""
+
+from __future__ import annotations
+
+import textwrap
+
+from fwformation import cli
+
+# a 3-agent scenario on a climbing helix, short enough for end-to-end tests
+SMALL = textwrap.dedent(
+    """\
+    name: small
+    duration: 2.0
+    dt: 0.02
+    reference:
+      v: 20.0
+      omega: [-0.01, 0.0, 0.1]
+      initial: {position: [0, 0, -100], euler_deg: [0, 0, 0]}
+    controller: {kp: 0.8, ka: 1.0}
+    limits:
+      leader:   {alpha: 0.11, v: [19, 21]}
+      follower: {alpha: 0.5, v: [14, 26]}
+    agents:
+      - {id: L, parents: []}
+      - {id: F1, parents: [L], offset: [-15, -15, 0],
+         initial_error: {position: [3, -2, 1], euler_deg: [0, 3, -5]}}
+      - {id: F2, parents: [L, F1], weights: [0.5], offset: [-10, 10, 0],
+         initial_error: {position: [-2, 2, -1]}}
+    """
+)
+
+
+def write(tmp_path, text, name="s.yaml"):
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def run_cli(capsys, *argv):
+    """Run the CLI in-process; return (exit code, stdout, stderr)."""
+    code = cli.main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err

@@ -1,0 +1,140 @@
+"""The lockstep loop: convergence, batched == per-agent, the paper's forms vs the corrected ones."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fwformation.backends import get_backend
+from fwformation.control import rti_control, saturate
+from fwformation.feasibility import feasible_attitude
+from fwformation.formation import ideal_formation, initial_configurations
+from fwformation.lie import se3_exp, se3_from_rp, se3_inv
+from fwformation.scenario import bundled_dir, load_scenario
+from fwformation.sim import FormationController, simulate
+from fwformation.topology import convex_combination_twist
+
+from helpers import SMALL, write
+
+
+def _ctrl(scn, **kw):
+    return dataclasses.replace(scn, controller=dataclasses.replace(scn.controller, **kw))
+
+
+@pytest.fixture(scope="module")
+def helix():
+    return load_scenario(bundled_dir("scenarios") / "paper_5_helix.yaml")
+
+
+def test_initial_configurations_put_every_agent_in_its_slot_plus_error(helix):
+    g0 = initial_configurations(helix)
+    h, xi, _, _ = ideal_formation(helix, helix.reference.twist(0.0))
+    ideal = helix.reference.g0 @ h
+    for k, a in enumerate(helix.agents):
+        assert g0[k, :3, 3] - ideal[k, :3, 3] == pytest.approx(np.array(a.initial_position_error_m), abs=1e-12)
+    # in the ideal formation every agent's twist is nonholonomic and forward
+    assert np.abs(xi[:, 4:]).max() < 1e-12 and xi[:, 3].min() > 0
+
+
+def test_ideal_formation_is_a_fixed_point_of_the_loop(helix):
+    """Started exactly in formation with a constant twist, nobody moves off its slot."""
+    scn = dataclasses.replace(helix, agents=tuple(dataclasses.replace(a, initial_position_error_m=(0, 0, 0), initial_attitude_error_rad=(0, 0, 0)) for a in helix.agents)).with_duration(5.0)
+    rec = simulate(scn, get_backend("kinematic"))
+    assert rec.status == "ok"
+    assert rec.pos_err_m.max() < 1e-9 and rec.att_err_rad.max() < 1e-9
+
+
+def test_controller_batched_equals_per_agent_calls(tmp_path):
+    """The batched DAG step equals Theorem 3 applied agent by agent with the pieces built by hand."""
+    scn = load_scenario(write(tmp_path, SMALL))
+    ctrl = FormationController(_ctrl(scn, prti_feedforward="none"))
+    rng = np.random.default_rng(3)
+    g = initial_configurations(scn) @ se3_exp(rng.normal(scale=0.05, size=(3, 6)))
+    g_ref = scn.reference.g0 @ se3_exp(np.array([0, 0, 0.02, 1.0, 0, 0]))
+    xi_ref = scn.reference.twist(0.0)
+    out = ctrl.step(g_ref, xi_ref, g)
+    lim = scn.limits_of
+    u0, _ = saturate(rti_control(g_ref, xi_ref, g[0], np.eye(4), 0.8, 1.0), (lim(0).alpha_radps, lim(0).v_min_mps, lim(0).v_max_mps))
+    R1, _ = feasible_attitude(u0[:3], u0[3:], np.array([-15.0, -15, 0]))
+    u1, _ = saturate(rti_control(g[0], u0, g[1], se3_from_rp(R1, [-15.0, -15, 0]), 0.8, 1.0), (0.5, 14, 26))
+    gG, xG = convex_combination_twist(g[[0, 1]], np.stack([u0, u1]), [0.5])
+    R2, _ = feasible_attitude(xG[:3], xG[3:], np.array([-10.0, 10, 0]))
+    u2, _ = saturate(rti_control(gG, xG, g[2], se3_from_rp(R2, [-10.0, 10, 0]), 0.8, 1.0), (0.5, 14, 26))
+    assert out.cmd == pytest.approx(np.stack([u0, u1, u2]), abs=1e-12)
+    e = se3_inv(gG @ se3_from_rp(R2, [-10.0, 10, 0])) @ g[2]
+    assert out.pos_err_m[2] == pytest.approx(np.linalg.norm(e[:3, 3]), abs=1e-12)
+
+
+def test_helix_converges_from_perturbed_starts(helix):
+    rec = simulate(helix.with_duration(30.0), get_backend("kinematic"))
+    pe = rec.pos_err_m
+    assert rec.status == "ok"
+    assert pe[0, 1:].min() > 5.0  # really perturbed
+    assert pe[-1].max() < 1e-3
+    # monotone on the whole after the first seconds: the error at 20 s is far below that at 10 s
+    assert np.all(pe[2000, 1:] < 0.05 * pe[1000, 1:])
+
+
+def test_exact_virtual_parent_twist_removes_the_linear_forms_steady_error(helix):
+    """Lemma 1's linear twist leaves a steady error on two-parent followers; the exact one does not."""
+    scn = helix.with_duration(30.0)
+    exact = simulate(scn, get_backend("kinematic"))
+    linear = simulate(_ctrl(scn, virtual_parent_twist="linear"), get_backend("kinematic"))
+    two_parent = [scn.dag.index("F3"), scn.dag.index("F4")]
+    one_parent = [scn.dag.index("F1"), scn.dag.index("F2")]
+    assert exact.pos_err_m[-1, two_parent].max() < 1e-3
+    assert linear.pos_err_m[-1, two_parent].min() > 0.02  # measured: 5.5-6 cm, steady
+    # one-parent followers are unaffected by the choice
+    assert linear.pos_err_m[-1, one_parent] == pytest.approx(exact.pos_err_m[-1, one_parent], abs=1e-12)
+
+
+def test_prti_feedforward_reduces_the_error_of_a_time_varying_reference(tmp_path):
+    """With omega(t) varying, the slot's own twist (paper eq. 21 leaves it out) matters.
+
+    Started exactly in formation, so what remains is the P-RTI error alone.
+    Measured: 0.72 / 0.48 m without the feed-forward, 1.2 / 0.8 cm with it
+    (the rest is the one-step backward difference at dt = 0.02 s).
+    """
+    text = (
+        SMALL.replace("omega: [-0.01, 0.0, 0.1]", 'omega: [0, 0, "0.15*sin(0.3*t)"]')
+        .replace("duration: 2.0", "duration: 12.0")
+        .replace("alpha: 0.11", "alpha: 0.2")
+    )
+    scn = load_scenario(write(tmp_path, text))
+    scn = dataclasses.replace(scn, agents=tuple(dataclasses.replace(a, initial_position_error_m=(0, 0, 0), initial_attitude_error_rad=(0, 0, 0)) for a in scn.agents))
+    assert scn.controller.prti_feedforward == "finite_difference"  # the default
+    with_ff = simulate(scn, get_backend("kinematic"))
+    paper = simulate(_ctrl(scn, prti_feedforward="none"), get_backend("kinematic"))
+    e_ff = with_ff.pos_err_m[:, 1:].max(axis=0)
+    e_paper = paper.pos_err_m[:, 1:].max(axis=0)
+    assert np.all(e_paper > 0.3), e_paper
+    assert np.all(e_ff < 0.05 * e_paper), (e_ff, e_paper)
+
+
+def test_interrupt_keeps_rows(tmp_path):
+    scn = load_scenario(write(tmp_path, SMALL))
+
+    class Interrupting:
+        name = "kinematic"
+
+        def __init__(self):
+            self.inner = get_backend("kinematic")
+            self.k = 0
+
+        def start(self, s, g0):
+            return self.inner.start(s, g0)
+
+        def step(self, c):
+            self.k += 1
+            if self.k == 10:
+                raise KeyboardInterrupt
+            return self.inner.step(c)
+
+        def close(self):
+            self.closed = True
+
+    b = Interrupting()
+    rec = simulate(scn, b)
+    assert rec.status == "interrupted" and rec.n_rows == 10 and b.closed
