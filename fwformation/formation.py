@@ -29,7 +29,7 @@ from .frames import euler_to_R
 from .lie import adjoint, se3_from_rp, se3_inv, so3_log
 from .topology import convex_combination
 
-__all__ = ["ideal_formation", "initial_configurations", "AgentCheck", "CheckReport", "check_scenario", "sample_times"]
+__all__ = ["ideal_formation", "initial_errors", "initial_configurations", "AgentCheck", "CheckReport", "check_scenario", "sample_times"]
 
 
 def _mv(M, x):
@@ -77,7 +77,12 @@ def ideal_formation(scn, xi0):
         if a.attitude == "identity":
             Rb = np.broadcast_to(np.eye(3), batch + (3, 3))
         else:
-            Rb, _ = feasible_attitude(xG[..., :3], xG[..., 3:], np.broadcast_to(a.offset_m, batch + (3,)), a.phi_bar_rad, scn.controller.attitude_form)
+            pb = np.broadcast_to(a.offset_m, batch + (3,))
+            # a slot that does not move has no feasible attitude; check_scenario reports
+            # it, and here it gets the parent's so the rest of the formation is defined
+            still = np.linalg.norm(slot_velocity(xG[..., :3], xG[..., 3:], pb), axis=-1) < 1e-9
+            xs = np.where(still[..., None], np.concatenate([xG[..., :3], xG[..., 3:] + [1.0, 0.0, 0.0]], axis=-1), xG)
+            Rb, _ = feasible_attitude(xs[..., :3], xs[..., 3:], pb, a.phi_bar_rad, scn.controller.attitude_form)
         gbar = se3_from_rp(Rb, np.broadcast_to(a.offset_m, batch + (3,)))
         h[..., k, :, :] = hG @ gbar
         xi[..., k, :] = _mv(adjoint(se3_inv(gbar)), xG)
@@ -86,22 +91,60 @@ def ideal_formation(scn, xi0):
     return h, xi, xi_G, R_bar
 
 
+#: the third word of the seed of the initial-error draws: other random draws
+#: made from the same (seed, agent) use other words and stay independent of these
+INITIAL_ERROR_STREAM = 1
+
+
+def initial_errors(scn) -> tuple[np.ndarray, np.ndarray]:
+    """Every agent's initial error: the fixed part plus the seeded Gaussian part.
+
+    Agent ``k`` draws six standard normals from
+    ``numpy.random.default_rng([scn.seed, k, INITIAL_ERROR_STREAM])`` (PCG64,
+    the same numbers on every platform and process), the first three scaled by
+    ``initial_position_sigma_m``, the last three by ``initial_attitude_sigma_rad``;
+    agents without a sigma draw nothing.
+
+    Returns
+    -------
+    position : array, shape (N, 3)
+        NED position errors (m).
+    attitude : array, shape (N, 3)
+        Euler-angle errors ``(phi, theta, psi)`` (rad).
+    """
+    n = len(scn.agents)
+    pos = np.zeros((n, 3))
+    att = np.zeros((n, 3))
+    for k, a in enumerate(scn.agents):
+        pos[k] = a.initial_position_error_m
+        att[k] = a.initial_attitude_error_rad
+        sp = np.asarray(a.initial_position_sigma_m, dtype=float)
+        sa = np.asarray(a.initial_attitude_sigma_rad, dtype=float)
+        if np.any(sp > 0) or np.any(sa > 0):
+            z = np.random.default_rng([int(scn.seed), k, INITIAL_ERROR_STREAM]).standard_normal(6)
+            pos[k] += sp * z[:3]
+            att[k] += sa * z[3:]
+    return pos, att
+
+
 def initial_configurations(scn) -> np.ndarray:
     """Every agent's start: its ideal slot for the reference twist at t = 0, plus its initial error.
 
     Returns
     -------
     array, shape (N, 4, 4)
-        NED world configurations. The position error is added in NED; the
-        attitude error ``R_err = euler_to_R(error)`` multiplies on the right
-        (a rotation in the body frame).
+        NED world configurations. The position error (:func:`initial_errors`,
+        seeded by ``scn.seed``) is added in NED; the attitude error
+        ``R_err = euler_to_R(error)`` multiplies on the right (a rotation in
+        the body frame).
     """
     xi0 = scn.reference.twist(0.0)
     h, _, _, _ = ideal_formation(scn, xi0)
     g = scn.reference.g0 @ h
-    for k, a in enumerate(scn.agents):
-        g[k, :3, :3] = g[k, :3, :3] @ euler_to_R(*a.initial_attitude_error_rad)
-        g[k, :3, 3] += np.asarray(a.initial_position_error_m)
+    pos, att = initial_errors(scn)
+    for k in range(len(scn.agents)):
+        g[k, :3, :3] = g[k, :3, :3] @ euler_to_R(*att[k])
+        g[k, :3, 3] += pos[k]
     return g
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "FormationController",
     "ControlOutput",
     "Recording",
+    "make_controller",
     "simulate",
 ]
 
@@ -239,7 +240,35 @@ class Recording:
         return R_to_euler(h[..., :3, :3]), h[..., :3, 3]
 
 
-def simulate(scenario, backend, progress: Callable[[int], None] | None = None) -> Recording:
+def make_controller(scenario, engine: str = "auto"):
+    """The formation controller: ``"numba"`` (compiled), ``"numpy"`` (the reference) or ``"auto"``."""
+    if engine not in ("auto", "numba", "numpy"):
+        raise ValueError(f"engine must be auto, numba or numpy, got {engine!r}")
+    if engine != "numpy":
+        try:
+            from .fastctrl import FastFormationController
+        except ImportError:  # pragma: no cover - numba is a declared dependency
+            if engine == "numba":
+                raise
+            log.info("numba is not available: using the numpy controller")
+        else:
+            return FastFormationController(scenario)
+    return FormationController(scenario)
+
+
+def _reference_stepper(engine: str):
+    """``g exp(dt xi^)`` for the reference, compiled when the controller is."""
+    if engine != "numpy":
+        try:
+            from .fastctrl import integrate
+        except ImportError:  # pragma: no cover
+            pass
+        else:
+            return lambda g, xi, dt: integrate(g[None], xi[None], dt)[0]
+    return lambda g, xi, dt: g @ se3_exp(dt * xi)
+
+
+def simulate(scenario, backend, progress: Callable[[int], None] | None = None, engine: str = "auto") -> Recording:
     """Run a scenario on a backend.
 
     Parameters
@@ -248,6 +277,8 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None) -
     backend : Backend
     progress : callable, optional
         Called with the number of steps done since the last call.
+    engine : {"auto", "numba", "numpy"}
+        Which implementation of the controller step to use (same results).
 
     Returns
     -------
@@ -266,7 +297,8 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None) -
     pe_all = np.zeros((K + 1, n))
     ae_all = np.zeros((K + 1, n))
     extras: dict = {}
-    ctrl = FormationController(scn)
+    ctrl = make_controller(scn, engine)
+    advance = _reference_stepper(engine)
     status, message, who, when = "ok", "", None, None
     rows = 0
     t0 = time.perf_counter()
@@ -292,7 +324,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None) -
             if k == K:
                 break
             state = backend.step(out.cmd)
-            g_ref = g_ref @ se3_exp(dt * xi_ref[k])
+            g_ref = advance(g_ref, xi_ref[k], dt)
             if progress is not None and (k + 1) % 100 == 0:
                 progress(100)
     except SimulationFault as exc:

@@ -12,6 +12,11 @@ import numpy as np
 from ..lie import se3_exp
 from ..sim import BackendState
 
+try:  # the compiled batch exponential; numpy's se3_exp gives the same numbers
+    from ..fastctrl import integrate as _integrate
+except ImportError:  # pragma: no cover
+    _integrate = None
+
 __all__ = ["KinematicBackend"]
 
 
@@ -30,7 +35,10 @@ class KinematicBackend:
         return BackendState(self._g.copy())
 
     def step(self, commands: np.ndarray) -> BackendState:
-        self._g = self._g @ se3_exp(self._dt * np.asarray(commands, dtype=float))
+        if _integrate is not None:
+            self._g = _integrate(self._g, commands, self._dt)
+        else:  # pragma: no cover - numba is a declared dependency
+            self._g = self._g @ se3_exp(self._dt * np.asarray(commands, dtype=float))
         return BackendState(self._g.copy())
 
     def close(self) -> None:
