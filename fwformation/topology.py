@@ -135,6 +135,9 @@ def build_dag(ids, parents, path: str = "agents") -> Dag:
         no root or several roots, or an agent the root cannot reach.
     """
     ids = [str(i) for i in ids]
+    parents = list(parents)
+    if len(parents) != len(ids):
+        raise TopologyError(path, f"{len(ids)} agents but {len(parents)} parent lists")
     seen = {}
     for k, a in enumerate(ids):
         if a in seen:
