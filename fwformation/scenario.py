@@ -23,8 +23,16 @@ The format (SI units; angles in degrees only in keys named ``*_deg``)::
     agents:
       - {id: L, parents: []}
       - {id: F1, parents: [L], offset: [-20, -20, 0], phi_deg: 0,
-         initial_error: {position: [5, -3, 2], euler_deg: [0, 5, -10]}}
+         initial_error: {position: [5, -3, 2], euler_deg: [0, 5, -10],
+                         position_sigma_m: 2.0, attitude_sigma_deg: [1, 1, 5]}}
       - {id: F3, parents: [F1, F2], weights: [0.5], offset: [-20, 0, 0]}
+
+``initial_error``: ``position`` (NED, m) and ``euler_deg`` are fixed errors;
+``position_sigma_m`` (per NED axis) and ``attitude_sigma_deg`` (per Euler
+angle), each one number for every axis or a list of three, add zero-mean
+Gaussian errors drawn from the scenario's ``seed`` (see
+:func:`fwformation.formation.initial_errors`): the same seed gives the same
+start on any machine.
 """
 
 from __future__ import annotations
@@ -122,6 +130,8 @@ class AgentSpec:
     initial_position_error_m: tuple = (0.0, 0.0, 0.0)  # NED, added to the slot position
     initial_attitude_error_rad: tuple = (0.0, 0.0, 0.0)  # (phi, theta, psi), applied in the body frame
     limits: Limits | None = None  # per-agent override
+    initial_position_sigma_m: tuple = (0.0, 0.0, 0.0)  # NED standard deviations of a seeded Gaussian error
+    initial_attitude_sigma_rad: tuple = (0.0, 0.0, 0.0)  # per Euler angle, likewise
 
 
 @dataclass(frozen=True)
@@ -386,12 +396,33 @@ def _agent(v: _V, node, path, line) -> tuple[AgentSpec, list]:
         else:  # equal weights: lambda_k = 1/(k+1) averages the k+1 parents seen so far
             weights = tuple(1.0 / (k + 2) for k in range(m - 1))
     pe, ae = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    ps, as_ = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     if "initial_error" in node:
-        ie = v.mapping(node["initial_error"], f"{path}.initial_error", ("position", "euler_deg"), (), v.line_of(node, "initial_error"))
+        ie = v.mapping(node["initial_error"], f"{path}.initial_error", INITIAL_ERROR_KEYS, (), v.line_of(node, "initial_error"))
         pe = v.vector(ie, "position", f"{path}.initial_error.position", default=(0, 0, 0))
         ae = tuple(math.radians(x) for x in v.vector(ie, "euler_deg", f"{path}.initial_error.euler_deg", default=(0, 0, 0)))
+        ps = _sigma(v, ie, "position_sigma_m", f"{path}.initial_error.position_sigma_m")
+        as_ = tuple(math.radians(x) for x in _sigma(v, ie, "attitude_sigma_deg", f"{path}.initial_error.attitude_sigma_deg"))
     lim = _limits(v, node["limits"], f"{path}.limits", v.line_of(node, "limits")) if "limits" in node else None
-    return AgentSpec(aid, tuple(parents), weights, offset, phi, att, pe, ae, lim), parents
+    return AgentSpec(aid, tuple(parents), weights, offset, phi, att, pe, ae, lim, ps, as_), parents
+
+
+INITIAL_ERROR_KEYS = ("position", "euler_deg", "position_sigma_m", "attitude_sigma_deg")
+
+
+def _sigma(v: _V, node, key, path) -> tuple:
+    """A standard deviation per axis: one non-negative number for all three, or a list of three."""
+    if key not in node:
+        return (0.0, 0.0, 0.0)
+    val = node[key]
+    if isinstance(val, list):
+        if len(val) != 3:
+            v.fail(path, f"must be a non-negative number or a list of 3, got {_kind(val)}", v.line_of(node, key))
+        return tuple(v.number(val, i, f"{path}[{i}]", nonneg=True) for i in range(3))
+    if isinstance(val, bool) or not isinstance(val, (int, float)):
+        v.fail(path, f"must be a non-negative number or a list of 3, got {_kind(val)}", v.line_of(node, key))
+    s = v.number(node, key, path, nonneg=True)
+    return (s, s, s)
 
 
 TOP_KEYS = ("name", "description", "duration", "dt", "seed", "reference", "controller", "limits", "agents")
