@@ -43,6 +43,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     r.add_argument("--allow-infeasible", action="store_true", help="run even when `check` finds a slot infeasible")
     r.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar on stderr (auto: when it is a terminal)")
+    r.add_argument("--acmi", metavar="FILE", help="also write the trajectories as a Tacview ACMI 2.2 file")
+    r.add_argument("--acmi-origin", metavar="LAT,LON,ALT", help="where the NED origin is for --acmi: degrees, degrees, metres MSL "
+                   "(default 47.397742,8.545594,488: PX4's SITL home; write --acmi-origin=-35.36,... for a southern latitude)")
+    r.add_argument("--acmi-rate", type=float, default=10.0, metavar="HZ", help="frames per second in the ACMI file (default 10)")
 
     c = sub.add_parser("check", help="feasibility of every slot: Theorem 1/Corollary 1 and Theorem 2, exact speeds and rates")
     c.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
@@ -141,6 +145,7 @@ def cmd_run(args) -> int:
     if args.backend not in BACKENDS:
         raise CliError(f"--backend: unknown backend {args.backend!r} (available: {', '.join(BACKENDS)})")
     scn = _load(args.scenario, args.duration, args.seed)
+    origin = _acmi_options(args) if args.acmi else None
     rep = check_scenario(scn)
     problem = _first_problem(scn, rep)
     if problem and not args.allow_infeasible:
@@ -170,6 +175,15 @@ def cmd_run(args) -> int:
             code = EXIT_INTERRUPTED
             print(f"interrupted: {name} run stopped at t = {rec.fault_time_s:.2f} s; outputs so far are written", file=sys.stderr)
             break
+    if args.acmi:
+        from .acmi import write_acmi
+
+        rec = recs[names[0]]
+        try:
+            path = write_acmi(rec, args.acmi, origin=origin, rate_hz=args.acmi_rate, title=scn.name)
+        except OSError as exc:
+            raise CliError(f"{args.acmi}: cannot write the ACMI file: {exc.strerror or exc}") from None
+        summary["acmi"] = str(path)
     if not args.no_plots and code != EXIT_INTERRUPTED:
         from .plots import plot_runs
 
@@ -182,7 +196,25 @@ def cmd_run(args) -> int:
             t1 = "-" if m["time_to_1m_s"] is None else f"{m['time_to_1m_s']:.2f}"
             print(f"  {aid:<8}{m['pos_err_rms_m']:>11.4g}{m['pos_err_final_m']:>11.3g}{m['att_err_final_deg']:>15.3g}{t1:>9}{m['saturated_frac']:>7.3f}")
     print(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})")
+    if args.acmi:
+        print(f"acmi: {summary['acmi']} (Tacview ACMI 2.2, NED origin at {origin[0]:g}, {origin[1]:g}, {origin[2]:g} m)")
     return code
+
+
+def _acmi_options(args):
+    """The ACMI origin of --acmi-origin (or the default); a bad value is an input error."""
+    from .acmi import DEFAULT_ORIGIN, parse_origin
+
+    rate = getattr(args, "acmi_rate", 10.0)
+    if not (rate > 0 and rate < float("inf")):
+        raise CliError(f"--acmi-rate: must be a positive number of frames per second, got {rate:g}")
+    if args.acmi_origin is None:
+        return DEFAULT_ORIGIN
+    try:
+        return parse_origin(args.acmi_origin)
+    except ValueError as exc:
+        raise CliError(f"--acmi-origin: {exc}") from None
+
 
 
 def main(argv=None) -> int:

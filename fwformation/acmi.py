@@ -1,0 +1,193 @@
+"""Tacview export: a run's trajectories as ACMI 2.2 text (``.acmi``).
+
+The format (Tacview's "Technical Reference - ACMI flight recordings 2.2"):
+two header lines ``FileType=text/acmi/tacview`` and ``FileVersion=2.2``;
+global properties on object ``0`` (``0,ReferenceTime=...Z``, ``0,Title=...``);
+``#<seconds>`` lines opening a time frame relative to ``ReferenceTime``; object
+lines ``<hex id>,T=...,Name=...`` with ids in hexadecimal without prefix or
+leading zeros. Text values escape commas as ``\\,``. All units are metric,
+angles in degrees.
+
+Each aircraft is written in the transform notation for "complex objects in a
+spherical world", ``T=Longitude|Latitude|Altitude|Roll|Pitch|Yaw``: longitude
+and latitude in degrees (north and east positive), altitude in metres, roll
+positive right wing down, pitch positive nose up, yaw clockwise from north.
+These are the paper's Euler angles of the NED frame (``R = Rz(psi) Ry(theta)
+Rx(phi)``) in degrees, yaw in [0, 360).
+
+Geography. The simulation's NED frame is placed at a reference point (the
+origin, default :data:`DEFAULT_ORIGIN`, PX4's default SITL home near Zurich)
+and positions go through :func:`fwformation.frames.ned_to_geodetic` (WGS-84).
+The origin's altitude is taken as MSL and the geoid's local undulation as
+constant, so altitudes are MSL to within the geoid's variation over the flight
+(centimetres over a few km). Attitudes stay relative to the origin's NED axes;
+the meridian convergence this neglects is ``d_lon sin(lat)``, about 0.01 deg
+per km of east-west travel at 47 deg N.
+
+Frames are thinned to ``rate_hz`` (default 10 Hz, always including the first
+and last recorded step); every frame carries every aircraft's full transform.
+A run that ended early (fault, Ctrl-C) is written up to its last step, with
+a bookmark event saying why.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__ as version
+from .frames import R_to_euler, ned_to_geodetic
+
+__all__ = ["DEFAULT_ORIGIN", "DEFAULT_REFERENCE_TIME", "parse_origin", "object_id", "acmi_text", "write_acmi"]
+
+log = logging.getLogger(__name__)
+
+#: (latitude deg, longitude deg, altitude m MSL) of the NED origin: PX4's default SITL home
+DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
+#: the recording's base time (UTC); fixed so that the same run gives the same file
+DEFAULT_REFERENCE_TIME = "2024-06-21T10:00:00Z"
+
+LEADER_COLOR = "Blue"
+FOLLOWER_COLOR = "Green"
+
+
+def parse_origin(text: str) -> tuple[float, float, float]:
+    """``"LAT,LON,ALT"`` (degrees, degrees, metres) -> a tuple; ValueError with the reason."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != 3:
+        raise ValueError(f"expected LAT,LON,ALT (degrees, degrees, metres), got {text!r}")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"expected three numbers LAT,LON,ALT, got {text!r}") from None
+    if not all(math.isfinite(x) for x in (lat, lon, alt)):
+        raise ValueError(f"LAT,LON,ALT must be finite, got {text!r}")
+    if not -89.0 <= lat <= 89.0:  # the NED frame is singular at the poles
+        raise ValueError(f"latitude must be within [-89, 89] degrees, got {lat:g}")
+    if not -180.0 <= lon <= 180.0:
+        raise ValueError(f"longitude must be within [-180, 180] degrees, got {lon:g}")
+    return lat, lon, alt
+
+
+def object_id(k: int) -> str:
+    """The ACMI object id of agent ``k``: hexadecimal, no prefix or leading zeros, never 0."""
+    return f"{0xA000 + k:x}"
+
+
+def _escape(text: str) -> str:
+    """A text property value on one line, its commas escaped."""
+    return " ".join(str(text).splitlines()).replace(",", "\\,")
+
+
+def _num(x: float, digits: int) -> str:
+    s = f"{x:.{digits}f}"
+    if "." in s:
+        s = s.rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+def frame_indices(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """The recorded steps kept at about ``rate_hz``: a fixed stride, first and last included."""
+    n = len(t)
+    if n == 0:
+        return np.zeros(0, dtype=int)
+    if n == 1:
+        return np.zeros(1, dtype=int)
+    dt = float(t[1] - t[0])
+    stride = max(1, int(round(1.0 / (rate_hz * dt)))) if dt > 0 else 1
+    idx = np.arange(0, n, stride)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def acmi_text(rec, *, origin=DEFAULT_ORIGIN, rate_hz: float = 10.0, title: str | None = None,
+              reference_time: str = DEFAULT_REFERENCE_TIME) -> str:
+    """A :class:`~fwformation.sim.Recording` as ACMI 2.2 text.
+
+    Parameters
+    ----------
+    rec : Recording
+        ``g`` (T, N, 4, 4) NED configurations at times ``t``; agent ``rec.root`` is the leader.
+    origin : (lat_deg, lon_deg, alt_m)
+        Where the NED frame's origin is on the globe.
+    rate_hz : float
+        Frames per second to keep (at most one per recorded step).
+    title : str, optional
+        The recording's title (the scenario's name).
+    reference_time : str
+        ISO 8601 UTC time of t = 0.
+    """
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+    lat0, lon0, alt0 = (float(x) for x in origin)
+    lines = [
+        "FileType=text/acmi/tacview",
+        "FileVersion=2.2",
+        f"0,ReferenceTime={reference_time}",
+        f"0,DataSource={_escape('fwformation ' + str(version))}",
+        f"0,DataRecorder={_escape('fwformation ' + str(version))}",
+    ]
+    if title:
+        lines.append(f"0,Title={_escape(title)}")
+    lines.append(f"0,Comments={_escape(f'NED origin at lat {lat0:g} deg, lon {lon0:g} deg, alt {alt0:g} m; backend {rec.backend}')}")
+    idx = frame_indices(np.asarray(rec.t), rate_hz)
+    if len(idx):
+        g = np.asarray(rec.g)[idx]  # (F, N, 4, 4)
+        llh = ned_to_geodetic(g[..., :3, 3], math.radians(lat0), math.radians(lon0), alt0)
+        eul = np.degrees(R_to_euler(g[..., :3, :3]))
+        eul[..., 2] = np.mod(eul[..., 2], 360.0)
+        lat = np.degrees(llh[..., 0])
+        lon = np.degrees(llh[..., 1])
+        alt = llh[..., 2]
+        ids = [object_id(k) for k in range(len(rec.ids))]
+        static = []
+        for k, aid in enumerate(rec.ids):
+            leader = k == rec.root
+            static.append(
+                f",Name={_escape(aid)},CallSign={_escape(aid)},Type=Air+FixedWing,"
+                f"Color={LEADER_COLOR if leader else FOLLOWER_COLOR}"
+                + (f",Group={_escape(title)}" if title else "")
+            )
+        last_label = None
+        for f, i in enumerate(idx):
+            label = _num(float(rec.t[i]), 6)
+            if label == last_label:  # a rate above the time resolution: keep one frame per label
+                continue
+            last_label = label
+            lines.append(f"#{label}")
+            for k in range(len(ids)):
+                e = eul[f, k]
+                lines.append(
+                    f"{ids[k]},T={_num(lon[f, k], 7)}|{_num(lat[f, k], 7)}|{_num(alt[f, k], 2)}"
+                    f"|{_num(e[0], 2)}|{_num(e[1], 2)}|{_num(e[2], 2)}"
+                    + (static[k] if f == 0 else "")
+                )
+        if rec.status != "ok":
+            what = f"{rec.status}: {rec.message}" + (f" ({rec.fault_agent})" if rec.fault_agent else "")
+            lines.append(f"0,Event=Bookmark|{_escape(what)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_acmi(rec, path, **options) -> Path:
+    """Write :func:`acmi_text` of ``rec`` to ``path`` (atomically: complete or absent)."""
+    path = Path(path)
+    text = acmi_text(rec, **options)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent if str(path.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    log.info("wrote %s (%d lines)", path, text.count("\n"))
+    return path
