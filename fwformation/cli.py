@@ -1,12 +1,13 @@
-"""The command line: ``fwformation run`` and ``fwformation check``.
+"""The command line: ``fwformation run``, ``fwformation check`` and ``fwformation sweep``.
 
-Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``) or an
-unexpected internal failure, 2 invalid input (one line ``error: FILE: key:
-what is wrong``), 3 a fault during the run (the outputs up to then are
-written), 130 interrupted by Ctrl-C (likewise).
+Exit codes: 0 done (``check``: feasible; ``sweep``: every run recorded, failed
+runs included), 1 infeasible (``check``) or an unexpected internal failure, 2
+invalid input (one line ``error: FILE: key: what is wrong``), 3 a fault during
+the run (the outputs up to then are written), 130 interrupted by Ctrl-C
+(likewise; a sweep keeps every finished run and resumes on the next call).
 
-Heavy modules (numpy, matplotlib, jsbsim) are imported inside the commands, so
-``fwformation --help`` starts fast.
+Heavy modules (numpy, matplotlib, jsbsim, dask) are imported inside the
+commands, so ``fwformation --help`` starts fast.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="fly a scenario and write CSV, summary.json and plots")
     r.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one (e.g. paper_5_helix)")
-    r.add_argument("--backend", default="kinematic", help="kinematic (default)")
+    r.add_argument("--backend", default="kinematic", help="kinematic (default), jsbsim (6-DOF), or both (side by side, with comparison.csv)")
     r.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
     r.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     r.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
@@ -52,6 +53,33 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
+
+    w = sub.add_parser(
+        "sweep",
+        help="many runs on Dask: the cartesian product of --set values times seeds, resumable",
+        description="Run the cartesian product of the --set values times the seeds, each run as `fwformation run` "
+        "does it, on a local Dask cluster (or an existing scheduler). Results go to DIR/runs/<hash>.json as they "
+        "finish; rerunning the same command skips the runs already there. Writes DIR/sweep.csv, DIR/sweep.json "
+        "and box/CDF figures of each run's worst-follower RMS position error.",
+    )
+    w.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
+    w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a scenario key (dotted YAML path, list indices allowed: agents[1].offset[0]) and its values; repeatable")
+    w.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds per parameter combination (default 1)")
+    w.add_argument("--first-seed", type=int, default=0, metavar="K", help="the seeds are K..K+N-1 (default 0)")
+    w.add_argument("--backend", default="kinematic", help="kinematic (default)")
+    w.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s) in every run")
+    w.add_argument("--out", metavar="DIR", help="sweep directory (default: out/sweep-<scenario name>)")
+    w.add_argument("--workers", type=int, metavar="N", help="local Dask worker processes (default: the number of cores)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask scheduler, e.g. tcp://HOST:8786 "
+                   "(its workers need the same fwformation installed)")
+    w.add_argument("--allow-infeasible", action="store_true", help="run combinations that `check` finds infeasible")
+    w.add_argument("--retry-errors", action="store_true", help="redo runs recorded as errors (crashes, lost workers)")
+    w.add_argument("--acmi", action="store_true", help="also write DIR/acmi/<run>.acmi (Tacview) for every run")
+    w.add_argument("--acmi-origin", metavar="LAT,LON,ALT", help="NED origin for --acmi (default 47.397742,8.545594,488)")
+    w.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    w.add_argument("--dry-run", action="store_true", help="validate and print the plan, run nothing")
+    w.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar over runs on stderr (auto: when it is a terminal)")
     return p
 
 
@@ -112,12 +140,12 @@ def cmd_check(args) -> int:
     return EXIT_INFEASIBLE
 
 
-def _progress_bar(total: int, mode: str):
+def _progress_bar(total: int, mode: str, unit: str = "step"):
     if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="step", file=sys.stderr, leave=False, dynamic_ncols=True)
+    return tqdm(total=total, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
 
 
 def _prepare_out(out: str):
@@ -136,22 +164,43 @@ def _prepare_out(out: str):
     return d
 
 
+def _check_jsbsim_inputs(scn) -> None:
+    """The JSBSim backend's own input checks: the FDM rate and the airframes (exit 2)."""
+    from .airframe import AirframeError, find_airframe
+    from .backends.jsbsim import check_fdm_rate
+
+    try:
+        check_fdm_rate(scn)
+    except ValueError as exc:
+        line = f" (line {scn.backend.fdm_hz_line})" if scn.backend.fdm_hz_line else ""
+        raise CliError(f"{scn.source}: backend.fdm_hz: {exc}{line}") from None
+    names = {("backend.aircraft", scn.backend.aircraft)}
+    names |= {(f"agents[{k}].aircraft", a.aircraft) for k, a in enumerate(scn.agents) if a.aircraft}
+    for key, name in sorted(names):
+        try:
+            find_airframe(name)
+        except AirframeError as exc:
+            raise CliError(f"{scn.source}: {key}: {exc}") from None
+
+
 def cmd_run(args) -> int:
     from .backends import BACKENDS, get_backend
     from .formation import check_scenario
     from .report import summary_entry, write_csv, write_json_atomic
     from .sim import simulate
 
-    if args.backend not in BACKENDS:
-        raise CliError(f"--backend: unknown backend {args.backend!r} (available: {', '.join(BACKENDS)})")
+    if args.backend not in BACKENDS + ("both",):
+        raise CliError(f"--backend: unknown backend {args.backend!r} (available: {', '.join(BACKENDS + ('both',))})")
     scn = _load(args.scenario, args.duration, args.seed)
+    names = ["kinematic", "jsbsim"] if args.backend == "both" else [args.backend]
+    if "jsbsim" in names:
+        _check_jsbsim_inputs(scn)
     origin = _acmi_options(args) if args.acmi else None
     rep = check_scenario(scn)
     problem = _first_problem(scn, rep)
     if problem and not args.allow_infeasible:
         raise CliError(f"{problem} (see `fwformation check`; --allow-infeasible runs it anyway)")
     out = _prepare_out(args.out or os.path.join("out", scn.name))
-    names = [args.backend]
     summary = {"scenario": scn.name, "source": str(scn.source), "duration_s": scn.duration_s, "dt_s": scn.dt_s,
                "seed": scn.seed, "feasible": rep.feasible, "backends": {}}
     recs = {}
@@ -175,6 +224,10 @@ def cmd_run(args) -> int:
             code = EXIT_INTERRUPTED
             print(f"interrupted: {name} run stopped at t = {rec.fault_time_s:.2f} s; outputs so far are written", file=sys.stderr)
             break
+    if len(recs) == 2:
+        from .report import write_comparison
+
+        summary["comparison"] = write_comparison(summary, out / "comparison.csv")
     if args.acmi:
         from .acmi import write_acmi
 
@@ -216,6 +269,91 @@ def _acmi_options(args):
         raise CliError(f"--acmi-origin: {exc}") from None
 
 
+def cmd_sweep(args) -> int:
+    import time
+    from pathlib import Path
+
+    from .backends import BACKENDS
+    from .scenario import ScenarioError, resolve_scenario_path
+    from .sweep import SweepError, make_plan, pending_runs, quantile_text, run_tasks, write_outputs
+
+    t0 = time.perf_counter()
+    if args.backend not in BACKENDS:
+        raise CliError(f"--backend: unknown backend {args.backend!r} (available: {', '.join(BACKENDS)})")
+    if args.seeds < 1:
+        raise CliError(f"--seeds: must be >= 1, got {args.seeds}")
+    if args.first_seed < 0:
+        raise CliError(f"--first-seed: must be >= 0, got {args.first_seed}")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers: must be >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise CliError("--workers: applies to the local cluster only, not with --scheduler (the scheduler has its workers)")
+    if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
+        raise CliError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
+    acmi = {"origin": _acmi_options(args), "rate_hz": 10.0} if args.acmi else None
+    path = resolve_scenario_path(args.scenario)
+    try:
+        plan = make_plan(path, args.sets, range(args.first_seed, args.first_seed + args.seeds), duration=args.duration,
+                         backend=args.backend, allow_infeasible=args.allow_infeasible, acmi=acmi)
+    except (ScenarioError, SweepError) as exc:
+        raise CliError(str(exc)) from None
+    out = Path(args.out or os.path.join("out", f"sweep-{plan.name}"))
+    todo = pending_runs(plan, out, retry_errors=args.retry_errors) if out.is_dir() else list(plan.runs)
+    n_done = len(plan.runs) - len(todo)
+    print(f"sweep {plan.name}: {len(plan.runs)} run{'s' if len(plan.runs) != 1 else ''} ({plan.describe()}), {plan.duration_s:g} s each on {plan.backend}; "
+          f"{n_done} already in {out}/runs, {len(todo)} new run{'s' if len(todo) != 1 else ''}")
+    if args.dry_run:
+        return EXIT_OK
+    _prepare_out(str(out))
+    stale = out / "sweep.json"
+    if stale.exists() and todo:
+        stale.unlink()
+    code = EXIT_OK
+    where = None
+    if todo:
+        import distributed  # noqa: F401 - configures its loggers on import; quiet them unless -vv
+
+        from .sweep import dask_client
+
+        logging.getLogger("distributed").setLevel(logging.INFO if args.verbose >= 2 else logging.WARNING)
+        bar = _progress_bar(len(todo), args.progress, unit="run")
+        try:
+            cluster = dask_client(args.workers, args.scheduler)
+            with cluster as client:
+                where = client
+                print(f"running {len(todo)} on {cluster.description}", flush=True)
+                run_tasks([r.task(plan) for r in todo], out, client, progress=bar.update if bar else None)
+        except SweepError as exc:
+            raise CliError(str(exc)) from None
+        except KeyboardInterrupt:
+            code = EXIT_INTERRUPTED
+            print("interrupted: finished runs are kept; the same command resumes the sweep", file=sys.stderr)
+        except OSError as exc:
+            if where is None:
+                raise CliError(f"--scheduler: cannot reach the Dask scheduler {args.scheduler}: {exc}" if args.scheduler
+                               else f"cannot start the local Dask cluster: {exc}") from None
+            raise
+        finally:
+            if bar:
+                bar.close()
+    wall = time.perf_counter() - t0
+    summary = write_outputs(plan, out, plots=not args.no_plots,
+                            extra={"new_runs": len(todo), "reused_runs": n_done, "wall_s": round(wall, 3),
+                                   "executor": (args.scheduler or f"local:{args.workers or os.cpu_count()}") if todo else None})
+    c = summary["counts"]
+    print(f"{summary['recorded_runs']}/{len(plan.runs)} runs recorded: {c['ok']} ok, {c['fault']} fault, "
+          f"{c['infeasible']} infeasible, {c['error']} error; {len(todo)} new in {wall:.1f} s")
+    for key, per in summary["by_parameter"].items():
+        for val, st in per.items():
+            print(f"  {key}={val}: worst-follower RMS median {quantile_text(st['median_worst_rms_m'])} m, "
+                  f"p90 {quantile_text(st['p90_worst_rms_m'])} m ({st['ok']}/{st['runs']} ok)")
+    if not summary["by_parameter"]:
+        st = summary["worst_rms_m"]
+        print(f"  worst-follower RMS median {quantile_text(st['median_worst_rms_m'])} m, p90 {quantile_text(st['p90_worst_rms_m'])} m "
+              f"({st['ok']}/{st['runs']} ok)")
+    print(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})")
+    return code
+
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
@@ -224,6 +362,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "check":
             return cmd_check(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         return cmd_run(args)
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
