@@ -237,7 +237,7 @@ def cmd_run(args) -> int:
         except OSError as exc:
             raise CliError(f"{args.acmi}: cannot write the ACMI file: {exc.strerror or exc}") from None
         summary["acmi"] = str(path)
-    if not args.no_plots and code != EXIT_INTERRUPTED:
+    if not args.no_plots and code != EXIT_INTERRUPTED and all(r.n_rows > 1 for r in recs.values()):
         from .plots import plot_runs
 
         summary["plots"] = [p.name for p in plot_runs(scn, recs, out)]
@@ -246,8 +246,12 @@ def cmd_run(args) -> int:
         print(f"{scn.name} on {name}: {entry['status']}, {entry['t_end_s']:.2f} s simulated in {entry['wall_s']:.2f} s")
         print(f"  {'agent':<8}{'rms m':>11}{'final m':>11}{'final att deg':>15}{'t<1m s':>9}{'sat':>7}")
         for aid, m in entry["followers"].items():
+            f = {k: ("-" if v is None else v) for k, v in m.items()}
             t1 = "-" if m["time_to_1m_s"] is None else f"{m['time_to_1m_s']:.2f}"
-            print(f"  {aid:<8}{m['pos_err_rms_m']:>11.4g}{m['pos_err_final_m']:>11.3g}{m['att_err_final_deg']:>15.3g}{t1:>9}{m['saturated_frac']:>7.3f}")
+            if m["pos_err_rms_m"] is None:  # nothing recorded (a fault at the start)
+                print(f"  {aid:<8}{'-':>11}{'-':>11}{'-':>15}{'-':>9}{'-':>7}")
+                continue
+            print(f"  {aid:<8}{f['pos_err_rms_m']:>11.4g}{f['pos_err_final_m']:>11.3g}{f['att_err_final_deg']:>15.3g}{t1:>9}{f['saturated_frac']:>7.3f}")
     print(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})")
     if args.acmi:
         print(f"acmi: {summary['acmi']} (Tacview ACMI 2.2, NED origin at {origin[0]:g}, {origin[1]:g}, {origin[2]:g} m)")

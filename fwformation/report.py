@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CSV_HEADER", "write_csv", "follower_metrics", "write_json_atomic", "summary_entry"]
+__all__ = ["CSV_HEADER", "write_csv", "follower_metrics", "write_json_atomic", "summary_entry", "write_comparison"]
 
 CSV_HEADER = (
     "t,agent,x,y,z,roll,pitch,yaw,cmd_wx,cmd_wy,cmd_wz,cmd_v,pos_err_m,att_err_rad,"
@@ -57,7 +57,7 @@ def write_csv(rec, path) -> Path:
         rel_e.reshape(T * N, 3),
         rel_p.reshape(T * N, 3),
     ]
-    extra_names = sorted(rec.extras)
+    extra_names = list(rec.extras)  # in the backend's order (jsbsim: body attitude, airspeed, alpha, ...)
     for name in extra_names:
         cols.append(rec.extras[name].reshape(T * N, 1))
     data = np.hstack(cols)
@@ -113,6 +113,24 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _extra_maxima(rec) -> dict:
+    """Per agent: max |bank|, max load factor, max alpha, when the backend recorded them."""
+    out = {}
+    ex = rec.extras
+    if not {"body_roll", "load_factor", "alpha_rad"} <= set(ex) or rec.n_rows == 0:
+        return out
+    for k, aid in enumerate(rec.ids):
+        col = ex["body_roll"][:, k]
+        if np.all(np.isnan(col)):
+            continue
+        out[aid] = {
+            "max_bank_deg": _f(np.degrees(np.nanmax(np.abs(col)))),
+            "max_load_factor": _f(np.nanmax(ex["load_factor"][:, k])),
+            "max_alpha_deg": _f(np.degrees(np.nanmax(ex["alpha_rad"][:, k]))),
+        }
+    return out
+
+
 def summary_entry(rec, csv_name: str) -> dict:
     """The ``summary.json`` entry of one backend's run."""
     entry = {
@@ -124,9 +142,48 @@ def summary_entry(rec, csv_name: str) -> dict:
         "followers": {k: v for k, v in follower_metrics(rec).items() if v["role"] == "follower"},
         "root": {k: v for k, v in follower_metrics(rec).items() if v["role"] == "root"},
     }
+    for group in ("followers", "root"):
+        for aid, extra in _extra_maxima(rec).items():
+            if aid in entry[group]:
+                entry[group][aid].update(extra)
     if rec.status != "ok":
         entry["fault"] = {"message": rec.message, "agent": rec.fault_agent, "t_s": rec.fault_time_s}
     return entry
+
+
+COMPARISON_METRICS = ("pos_err_rms_m", "pos_err_rms_2nd_half_m", "pos_err_final_m", "pos_err_max_m",
+                      "att_err_final_deg", "time_to_1m_s", "saturated_frac")
+
+
+def write_comparison(summary: dict, path) -> dict:
+    """``comparison.csv``: one row per follower, kinematic and 6-DOF metrics side by side.
+
+    Returns the headline figures for ``summary.json``: per follower the ratio of
+    the whole-run RMS errors (6-DOF / kinematic) and the 6-DOF second-half RMS.
+    """
+    path = Path(path)
+    kin = summary["backends"]["kinematic"]["followers"]
+    six = summary["backends"]["jsbsim"]["followers"]
+    extra = ("max_bank_deg", "max_load_factor", "max_alpha_deg")
+    header = ["agent"] + [f"{b}.{m}" for m in COMPARISON_METRICS for b in ("kinematic", "jsbsim")]
+    header += [f"jsbsim.{m}" for m in extra] + ["rms_ratio_jsbsim_over_kinematic"]
+    rows, headline = [], {}
+    for aid, k in kin.items():
+        j = six.get(aid, {})
+        ratio = None
+        if k.get("pos_err_rms_m") and j.get("pos_err_rms_m") is not None:
+            ratio = j["pos_err_rms_m"] / k["pos_err_rms_m"]
+        row = [aid] + [x for m in COMPARISON_METRICS for x in (k.get(m), j.get(m))] + [j.get(m) for m in extra] + [ratio]
+        rows.append(row)
+        headline[aid] = {"rms_ratio_jsbsim_over_kinematic": ratio, "jsbsim_pos_err_rms_2nd_half_m": j.get("pos_err_rms_2nd_half_m"),
+                         "kinematic_pos_err_rms_2nd_half_m": k.get("pos_err_rms_2nd_half_m")}
+    tmp = _atomic_path(path)
+    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(header) + "\n")
+        for row in rows:
+            fh.write(",".join("" if x is None else (f"{x:.9g}" if isinstance(x, float) else str(x)) for x in row) + "\n")
+    os.replace(tmp, path)
+    return {"csv": path.name, "followers": headline}
 
 
 def write_json_atomic(obj, path) -> Path:

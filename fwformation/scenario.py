@@ -52,6 +52,8 @@ from .topology import Dag, TopologyError, build_dag
 
 __all__ = [
     "ScenarioError",
+    "BackendSpec",
+    "EnvironmentSpec",
     "AgentSpec",
     "ControllerSpec",
     "Scenario",
@@ -132,6 +134,7 @@ class AgentSpec:
     limits: Limits | None = None  # per-agent override
     initial_position_sigma_m: tuple = (0.0, 0.0, 0.0)  # NED standard deviations of a seeded Gaussian error
     initial_attitude_sigma_rad: tuple = (0.0, 0.0, 0.0)  # per Euler angle, likewise
+    aircraft: str | None = None  # per-agent airframe override of backend.aircraft (6-DOF backends)
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,26 @@ class ControllerSpec:
     virtual_parent_twist: str = "exact"  # or "linear" (the paper's Lemma 1)
     prti_feedforward: str = "finite_difference"  # or "none" (the paper's eq. 21: no slot twist)
     attitude_form: str = "atan2"  # or "paper" (Theorem 1's plain arctan)
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """The 6-DOF backends' settings (the kinematic backend ignores them)."""
+
+    fdm_hz: float = 120.0  # JSBSim rate; the controller runs every fdm_hz * dt FDM steps
+    aircraft: str = "aerosonde"  # a model in aircraft/ or a stock JSBSim airframe with gains there
+    inner_loop: str = "path"  # "path" (flight-path frame) or "rate" (body rates)
+    leader: str = "aircraft"  # "aircraft": the root is flown too; "virtual": the root is the kinematic reference
+    fdm_hz_line: int | None = None
+    parent_twist: str = "commanded"  # the parents' twists the followers feed forward: "commanded" or "measured"
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    """Wind and turbulence, through JSBSim's own atmosphere model."""
+
+    wind_ned_mps: tuple = (0.0, 0.0, 0.0)
+    turbulence: str = "none"  # none | light | moderate | severe (MIL-F-8785C / MIL-HDBK-1797 severities)
 
 
 @dataclass(frozen=True)
@@ -161,6 +184,8 @@ class Scenario:
     seed: int = 0
     source: str = "<scenario>"
     description: str = ""
+    backend: BackendSpec = field(default_factory=BackendSpec)
+    environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -367,7 +392,7 @@ def _reference(v: _V, node, path, duration) -> Reference:
 
 
 def _agent(v: _V, node, path, line) -> tuple[AgentSpec, list]:
-    allowed = ("id", "parents", "weights", "offset", "phi_deg", "attitude", "initial_error", "limits")
+    allowed = ("id", "parents", "weights", "offset", "phi_deg", "attitude", "initial_error", "limits", "aircraft")
     v.mapping(node, path, allowed, ("id",), line)
     aid = node["id"]
     if isinstance(aid, bool) or not isinstance(aid, (str, int)) or str(aid).strip() == "" or "," in str(aid):
@@ -404,7 +429,13 @@ def _agent(v: _V, node, path, line) -> tuple[AgentSpec, list]:
         ps = _sigma(v, ie, "position_sigma_m", f"{path}.initial_error.position_sigma_m")
         as_ = tuple(math.radians(x) for x in _sigma(v, ie, "attitude_sigma_deg", f"{path}.initial_error.attitude_sigma_deg"))
     lim = _limits(v, node["limits"], f"{path}.limits", v.line_of(node, "limits")) if "limits" in node else None
-    return AgentSpec(aid, tuple(parents), weights, offset, phi, att, pe, ae, lim, ps, as_), parents
+    aircraft = None
+    if "aircraft" in node:
+        aircraft = node["aircraft"]
+        if not isinstance(aircraft, str) or not aircraft.strip():
+            v.fail(f"{path}.aircraft", f"must be an airframe name, got {_kind(aircraft)}", v.line_of(node, "aircraft"))
+    spec = AgentSpec(aid, tuple(parents), weights, offset, phi, att, pe, ae, lim, ps, as_)
+    return replace(spec, aircraft=aircraft), parents
 
 
 INITIAL_ERROR_KEYS = ("position", "euler_deg", "position_sigma_m", "attitude_sigma_deg")
@@ -425,7 +456,28 @@ def _sigma(v: _V, node, key, path) -> tuple:
     return (s, s, s)
 
 
-TOP_KEYS = ("name", "description", "duration", "dt", "seed", "reference", "controller", "limits", "agents")
+TOP_KEYS = ("name", "description", "duration", "dt", "seed", "reference", "controller", "limits", "agents", "backend", "environment")
+TURBULENCE = ("none", "light", "moderate", "severe")
+
+
+def _backend_spec(v: _V, node, line) -> "BackendSpec":
+    d = BackendSpec()
+    v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist"), (), line)
+    fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, default=d.fdm_hz)
+    aircraft = node.get("aircraft", d.aircraft)
+    if not isinstance(aircraft, str) or not aircraft.strip():
+        v.fail("backend.aircraft", f"must be an airframe name, got {_kind(aircraft)}", v.line_of(node, "aircraft"))
+    inner = v.choice(node, "inner_loop", "backend.inner_loop", ("path", "rate"), d.inner_loop)
+    leader = v.choice(node, "leader", "backend.leader", ("aircraft", "virtual"), d.leader)
+    parent_twist = v.choice(node, "parent_twist", "backend.parent_twist", ("commanded", "measured"), d.parent_twist)
+    return BackendSpec(fdm_hz, aircraft.strip(), inner, leader, getattr(node, "lines", {}).get("fdm_hz"), parent_twist)
+
+
+def _environment_spec(v: _V, node, line) -> "EnvironmentSpec":
+    v.mapping(node, "environment", ("wind_ned", "turbulence"), (), line)
+    wind = v.vector(node, "wind_ned", "environment.wind_ned", default=(0.0, 0.0, 0.0))
+    turb = v.choice(node, "turbulence", "environment.turbulence", TURBULENCE, "none")
+    return EnvironmentSpec(wind, turb)
 
 
 def parse_scenario(data, file: str = "<scenario>") -> Scenario:
@@ -499,6 +551,8 @@ def parse_scenario(data, file: str = "<scenario>") -> Scenario:
         seed=seed,
         source=file,
         description=description,
+        backend=_backend_spec(v, data["backend"], v.line_of(data, "backend")) if "backend" in data else BackendSpec(),
+        environment=_environment_spec(v, data["environment"], v.line_of(data, "environment")) if "environment" in data else EnvironmentSpec(),
         raw=data,
     )
 

@@ -23,10 +23,11 @@ reference:
     - {until: 55, omega: ["0.1*sin(0.1*pi*(t-50))", "0.15*sin(0.1*pi*(t-50))", "0.2*sin(0.1*pi*(t-50))"]}
     - {omega: [0.1, 0.15, 0.2]}
   initial: {position: [0, 0, -150], euler_deg: [0, 0, 0]}
-controller: {kp: 0.5, ka: 1.0}
+controller: {kp: 0.5, ka: 0.3}   # ka 0.3: damping ratio 0.65 of the cross-track loop s^2 + kp s + ka kp (1.0 gives 0.35; real aircraft lag)
 limits:
   leader:   {alpha: 0.27, v: [24, 26]}
   follower: {alpha: 0.6, v: [20.5, 29.5]}
+backend: {fdm_hz: 100, aircraft: aerosonde, inner_loop: path, leader: aircraft}   # 100 Hz: fdm_hz * dt must be whole
 agents:
   - {id: L,  parents: []}
   - {id: F1, parents: [L], offset: [-8, -8, 0],

@@ -95,11 +95,11 @@ def test_check_json(capsys):
     rep = json.loads(out)
     assert code == 0 and rep["feasible"] and rep["rti"]
     f1 = next(a for a in rep["agents"] if a["id"] == "F1")
-    # Theorem 2: c2 = min(25 - 21, 19 - 15) / 0.11
-    assert f1["theorem2_c2_m"] == pytest.approx(4 / 0.11)
-    # the slot 20 m to the left of a 0.1 rad/s turn: |v + omega x p|
-    w, p = np.array([-0.01, 0, 0.1]), np.array([-20.0, -20.0, 0.0])
-    assert f1["v_required_mps"][0] == pytest.approx(np.linalg.norm(np.array([20.0, 0, 0]) + np.cross(w, p)))
+    # Theorem 2: c2 = min(27 - 24.5, 23.5 - 21) / 0.09
+    assert f1["theorem2_c2_m"] == pytest.approx(2.5 / 0.09)
+    # the slot 18 m behind and to the left of a 0.08 rad/s turn: |v + omega x p|
+    w, p = np.array([-0.008, 0, 0.08]), np.array([-18.0, -18.0, 0.0])
+    assert f1["v_required_mps"][0] == pytest.approx(np.linalg.norm(np.array([24.0, 0, 0]) + np.cross(w, p)))
 
 
 def test_duration_and_seed_overrides(capsys, tmp_path):

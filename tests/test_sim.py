@@ -68,24 +68,25 @@ def test_controller_batched_equals_per_agent_calls(tmp_path):
 
 
 def test_helix_converges_from_perturbed_starts(helix):
-    rec = simulate(helix.with_duration(30.0), get_backend("kinematic"))
+    rec = simulate(helix.with_duration(40.0), get_backend("kinematic"))
     pe = rec.pos_err_m
     assert rec.status == "ok"
     assert pe[0, 1:].min() > 5.0  # really perturbed
     assert pe[-1].max() < 1e-3
-    # monotone on the whole after the first seconds: the error at 20 s is far below that at 10 s
-    assert np.all(pe[2000, 1:] < 0.05 * pe[1000, 1:])
+    # exponential on the whole: every 10 s after the first 10 the error falls by over 10x
+    for a, b in ((1000, 2000), (2000, 3000), (3000, 4000)):
+        assert np.all(pe[b, 1:] < 0.1 * pe[a, 1:])
 
 
 def test_exact_virtual_parent_twist_removes_the_linear_forms_steady_error(helix):
     """Lemma 1's linear twist leaves a steady error on two-parent followers; the exact one does not."""
-    scn = helix.with_duration(30.0)
+    scn = helix.with_duration(40.0)
     exact = simulate(scn, get_backend("kinematic"))
     linear = simulate(_ctrl(scn, virtual_parent_twist="linear"), get_backend("kinematic"))
     two_parent = [scn.dag.index("F3"), scn.dag.index("F4")]
     one_parent = [scn.dag.index("F1"), scn.dag.index("F2")]
     assert exact.pos_err_m[-1, two_parent].max() < 1e-3
-    assert linear.pos_err_m[-1, two_parent].min() > 0.02  # measured: 5.5-6 cm, steady
+    assert linear.pos_err_m[-1, two_parent].min() > 0.02  # measured: 4.4-4.6 cm, steady
     # one-parent followers are unaffected by the choice
     assert linear.pos_err_m[-1, one_parent] == pytest.approx(exact.pos_err_m[-1, one_parent], abs=1e-12)
 

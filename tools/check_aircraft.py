@@ -77,13 +77,16 @@ os.environ.setdefault("JSBSIM_DEBUG", "0")
 
 import jsbsim  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# the load, pre-spin and trim recipes live in the package, where the JSBSim backend uses them
+from fwformation.airframe import FT, find_airframe, load_fdm, prespin_propeller, trim_level, trim_point  # noqa: E402,F401
+
 REPO = Path(__file__).resolve().parents[1]
 AIRCRAFT_DIR = REPO / "aircraft"
 MODEL = "aerosonde"
 ENGINE_DIR = AIRCRAFT_DIR / MODEL / "Engines"
 SYSTEMS_DIR = AIRCRAFT_DIR / MODEL
 
-FT = 0.3048  # m per ft
 DT = 1.0 / 120.0
 
 # Divergence limits of the open-loop check.
@@ -91,104 +94,11 @@ MAX_PHI_DEG = 30.0
 V_MIN, V_MAX = 15.0, 45.0
 MAX_DH_M = 100.0
 
-_INTEGRATORS = (
-    "simulation/integrator/rate/rotational",
-    "simulation/integrator/rate/translational",
-    "simulation/integrator/position/rotational",
-    "simulation/integrator/position/translational",
-)
-
-
-def quiet_jsbsim(level: str = "FATAL") -> None:
-    """Route JSBSim's log messages below `level` to nowhere (this thread).
-
-    The trimmer reports a failed trim at ERROR level on the console even with
-    debug level 0; the failure also raises TrimFailureError, so nothing is lost.
-    """
-    if hasattr(jsbsim, "set_logger") and hasattr(jsbsim, "DefaultLogger"):
-        jsbsim.set_logger(jsbsim.DefaultLogger(getattr(jsbsim.LogLevel, level)))
 
 
 def load_aerosonde(dt: float = DT, quiet: bool = True) -> "jsbsim.FGFDMExec":
     """Return a new FGFDMExec with the Aerosonde model loaded (see module doc)."""
-    if quiet:
-        quiet_jsbsim()
-    fdm = jsbsim.FGFDMExec(str(AIRCRAFT_DIR))
-    fdm.set_debug_level(0)
-    fdm.set_aircraft_path(str(AIRCRAFT_DIR))
-    fdm.set_engine_path(str(ENGINE_DIR))
-    fdm.set_systems_path(str(SYSTEMS_DIR))
-    if not fdm.load_model(MODEL):
-        raise RuntimeError(f"JSBSim could not load {MODEL} from {AIRCRAFT_DIR}")
-    fdm.disable_output()
-    fdm.set_dt(dt)
-    return fdm
-
-
-def prespin_propeller(fdm, throttle: float = 0.5, seconds: float = 5.0) -> float:
-    """Spin the propeller up to steady state without moving the airframe.
-
-    Freezes the four EOM integrators, runs ``seconds`` of simulation at
-    ``throttle`` (the propeller RPM integrates with the normal time step),
-    then restores the integrators.  Returns the propeller RPM reached.
-    """
-    saved = [fdm[p] for p in _INTEGRATORS]
-    for p in _INTEGRATORS:
-        fdm[p] = 0
-    fdm["fcs/throttle-cmd-norm"] = throttle
-    for _ in range(int(round(seconds / fdm.get_delta_t()))):
-        fdm.run()
-    for p, v in zip(_INTEGRATORS, saved):
-        fdm[p] = v
-    return fdm["propulsion/engine/propeller-rpm"]
-
-
-def trim_level(fdm, airspeed_mps: float, altitude_m: float = 100.0,
-               heading_deg: float = 0.0) -> dict:
-    """Full JSBSim trim for straight-and-level flight; returns the trim point.
-
-    Raises jsbsim.TrimFailureError if JSBSim cannot trim.
-    """
-    fdm["ic/h-sl-ft"] = altitude_m / FT
-    fdm["ic/vt-fps"] = airspeed_mps / FT
-    fdm["ic/gamma-deg"] = 0.0
-    fdm["ic/psi-true-deg"] = heading_deg
-    fdm["ic/beta-deg"] = 0.0
-    fdm["ic/phi-deg"] = 0.0
-    for p in ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
-              "fcs/pitch-trim-cmd-norm", "fcs/roll-trim-cmd-norm", "fcs/yaw-trim-cmd-norm"):
-        fdm[p] = 0.0
-    fdm.run_ic()
-    prespin_propeller(fdm, 0.5)
-    fdm.run_ic()
-    fdm["simulation/do_simple_trim"] = 1  # raises TrimFailureError on failure
-    # Move JSBSim's lateral trim solution into the trim properties.
-    fdm["fcs/roll-trim-cmd-norm"] = fdm["fcs/roll-trim-cmd-norm"] + fdm["fcs/aileron-cmd-norm"]
-    fdm["fcs/aileron-cmd-norm"] = 0.0
-    fdm["fcs/yaw-trim-cmd-norm"] = fdm["fcs/yaw-trim-cmd-norm"] + fdm["fcs/rudder-cmd-norm"]
-    fdm["fcs/rudder-cmd-norm"] = 0.0
-    fdm.set_sim_time(0.0)  # the pre-spin advanced the clock; trimmed flight starts at t = 0
-    return trim_point(fdm)
-
-
-def trim_point(fdm) -> dict:
-    return {
-        "airspeed_mps": fdm["velocities/vt-fps"] * FT,
-        "altitude_m": fdm["position/h-sl-ft"] * FT,
-        "alpha_deg": fdm["aero/alpha-deg"],
-        "theta_deg": fdm["attitude/theta-deg"],
-        "phi_deg": fdm["attitude/phi-deg"],
-        "beta_deg": fdm["aero/beta-deg"],
-        "elevator_rad": fdm["fcs/elevator-pos-rad"],
-        "aileron_rad": fdm["fcs/aileron-pos-rad"],
-        "rudder_rad": fdm["fcs/rudder-pos-rad"],
-        "pitch_trim_norm": fdm["fcs/pitch-trim-cmd-norm"],
-        "roll_trim_norm": fdm["fcs/roll-trim-cmd-norm"],
-        "yaw_trim_norm": fdm["fcs/yaw-trim-cmd-norm"],
-        "throttle": fdm["fcs/throttle-cmd-norm"],
-        "prop_rpm": fdm["propulsion/engine/propeller-rpm"],
-        "thrust_N": fdm["propulsion/engine/thrust-lbs"] * 4.4482216,
-    }
+    return load_fdm(find_airframe(MODEL), dt)
 
 
 def fly_open_loop(fdm, seconds: float) -> dict:

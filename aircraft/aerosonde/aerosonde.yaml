@@ -83,3 +83,29 @@ trims:
   - {airspeed_mps: 25.0, alpha_rad: 0.0758, elevator_rad: -0.1962, pitch_trim_norm: -0.2498, throttle: 0.2173, roll_trim_norm: 0.0090, yaw_trim_norm: -0.0014}
   - {airspeed_mps: 30.0, alpha_rad: 0.0393, elevator_rad: -0.0951, pitch_trim_norm: -0.1210, throttle: 0.3778, roll_trim_norm: 0.0090, yaw_trim_norm: -0.0014}
   - {airspeed_mps: 35.0, alpha_rad: 0.0172, elevator_rad: -0.0341, pitch_trim_norm: -0.0434, throttle: 0.6019, roll_trim_norm: 0.0091, yaw_trim_norm: -0.0014}
+
+# Inner-loop gains (fwformation/autopilot.py); [ours], tuned on paper_5_helix with
+# tools/inner_loop_report.py. Units: bank_kp 1/s; p_* per rad/s of roll-rate error (aileron
+# norm); n_* per g of load-factor error (elevator norm); q_kd, r_kd per rad/s; beta_kp per rad;
+# thr_* per m/s of speed error (throttle 0..1); thr_climb_ff per unit sin(climb angle).
+autopilot:
+  bank_kp: 3.0
+  p_max: 1.5
+  p_kp: 0.15
+  p_ki: 0.5
+  n_kp: 0.05
+  n_ki: 1.0
+  q_kd: 0.10
+  beta_kp: 0.5
+  r_kd: 0.3
+  acc_ki: 0.2          # 1/s, integral action on the path's normal acceleration
+  acc_i_max: 2.0       # m/s^2, its limit
+  thr_kp: 0.4
+  thr_ki: 0.15
+  thr_climb_ff: 1.5
+  rate_p_kp: 0.15
+  rate_p_ki: 0.5
+  rate_q_kp: 0.3
+  rate_q_ki: 1.0
+  rate_r_kp: 0.5
+  rate_r_ki: 0.5

@@ -11,7 +11,7 @@ from __future__ import annotations
 __all__ = ["BACKENDS", "get_backend"]
 
 #: the backend names the CLI accepts, in the order `--backend both` runs them
-BACKENDS = ("kinematic",)
+BACKENDS = ("kinematic", "jsbsim")
 
 
 def get_backend(name: str, **options):
@@ -20,4 +20,8 @@ def get_backend(name: str, **options):
         from .kinematic import KinematicBackend
 
         return KinematicBackend(**options)
+    if name == "jsbsim":
+        from .jsbsim import JSBSimBackend
+
+        return JSBSimBackend(**options)
     raise ValueError(f"unknown backend {name!r} (available: {', '.join(BACKENDS)})")

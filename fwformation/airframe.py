@@ -1,0 +1,230 @@
+"""Airframes for the JSBSim backend: where a model lives, its inner-loop data, load and trim.
+
+An airframe is a name with a YAML file of inner-loop data beside its XML:
+
+* our models: ``aircraft/<name>/<name>.xml`` with ``aircraft/<name>/<name>.yaml``
+  (``aerosonde``; see ``aircraft/README.md``);
+* stock JSBSim airframes (``c172p``, ``J3Cub``): the XML ships inside the
+  ``jsbsim`` package, our data for them is ``aircraft/stock/<name>.yaml``
+  (``stock: true``).
+
+The YAML carries the surface property names and scales, the limits (bank,
+load factor, alpha, airspeed envelope, climb rate) and the autopilot gains
+(``autopilot:``); none of them live in code.
+
+JSBSim is imported here and only here (and in the backend), so the kinematic
+side of the package never pays for it. ``JSBSIM_DEBUG=0`` is set before the
+import and JSBSim's console logger is replaced by one that keeps only fatal
+messages (a failed trim prints even at debug level 0; it also raises, so
+nothing is lost).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .scenario import bundled_dir
+
+__all__ = ["FT", "Airframe", "AirframeError", "find_airframe", "available_airframes", "load_fdm", "prespin_propeller", "trim_level"]
+
+log = logging.getLogger(__name__)
+
+FT = 0.3048  # m per ft
+LBF = 4.4482216152605  # N per lbf
+
+_INTEGRATORS = (
+    "simulation/integrator/rate/rotational",
+    "simulation/integrator/rate/translational",
+    "simulation/integrator/position/rotational",
+    "simulation/integrator/position/translational",
+)
+
+
+class AirframeError(ValueError):
+    """An airframe that cannot be found, read or trimmed."""
+
+
+def _jsbsim():
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    import jsbsim
+
+    if hasattr(jsbsim, "set_logger") and hasattr(jsbsim, "DefaultLogger"):
+        jsbsim.set_logger(jsbsim.DefaultLogger(jsbsim.LogLevel.FATAL))
+    return jsbsim
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """An airframe and its data (SI units)."""
+
+    name: str
+    model: str  # the JSBSim fdm_config name
+    aircraft_dir: Path
+    engine_dir: Path
+    systems_dir: Path
+    data: dict = field(repr=False)
+
+    @property
+    def limits(self) -> dict:
+        return self.data.get("limits", {})
+
+    @property
+    def envelope_mps(self) -> tuple:
+        lo, hi = self.limits.get("airspeed_envelope_mps", (0.0, math.inf))
+        return float(lo), float(hi)
+
+    @property
+    def gains(self) -> dict:
+        return self.data.get("autopilot", {})
+
+    def surface(self, name: str) -> dict:
+        return self.data["surfaces"][name]
+
+
+def available_airframes() -> list:
+    """Names that :func:`find_airframe` knows."""
+    root = bundled_dir("aircraft")
+    names = [p.name for p in sorted(root.iterdir()) if (p / f"{p.name}.yaml").is_file()] if root.is_dir() else []
+    stock = root / "stock"
+    if stock.is_dir():
+        names += [p.stem for p in sorted(stock.glob("*.yaml"))]
+    return names
+
+
+def find_airframe(name: str) -> Airframe:
+    """Locate an airframe by name and read its YAML data.
+
+    Raises
+    ------
+    AirframeError
+        Unknown name, or a YAML file that is missing its required sections.
+    """
+    root = bundled_dir("aircraft")
+    own = root / name / f"{name}.yaml"
+    stock = root / "stock" / f"{name}.yaml"
+    if own.is_file():
+        path = own
+        aircraft_dir = root
+        model_dir = root / name
+    elif stock.is_file():
+        path = stock
+        jsbsim = _jsbsim()
+        aircraft_dir = Path(jsbsim.get_default_root_dir()) / "aircraft"
+        model_dir = aircraft_dir / name
+    else:
+        known = ", ".join(available_airframes()) or "none"
+        raise AirframeError(f"unknown airframe {name!r} (known: {known})")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise AirframeError(f"{path}: cannot read the airframe data: {exc}") from None
+    for key in ("surfaces", "throttle", "limits", "autopilot"):
+        if key not in (data or {}):
+            raise AirframeError(f"{path}: missing section {key!r}")
+    engines = model_dir / "Engines"
+    if not engines.is_dir():
+        engines = aircraft_dir.parent / "engine" if (aircraft_dir.parent / "engine").is_dir() else model_dir
+    return Airframe(name, data.get("model", name), aircraft_dir, engines, model_dir, data)
+
+
+def load_fdm(af: Airframe, dt_s: float):
+    """A new ``FGFDMExec`` with the airframe loaded, quiet, output disabled, at time step ``dt_s``."""
+    jsbsim = _jsbsim()
+    root = af.aircraft_dir.parent if af.data.get("stock") else af.aircraft_dir
+    fdm = jsbsim.FGFDMExec(str(root))
+    fdm.set_debug_level(0)
+    fdm.set_aircraft_path(str(af.aircraft_dir))
+    fdm.set_engine_path(str(af.engine_dir))
+    fdm.set_systems_path(str(af.systems_dir))
+    if not fdm.load_model(af.model):
+        raise AirframeError(f"JSBSim could not load {af.model!r} from {af.aircraft_dir}")
+    fdm.disable_output()
+    fdm.set_dt(dt_s)
+    return fdm
+
+
+def prespin_propeller(fdm, throttle: float = 0.5, seconds: float = 5.0) -> float:
+    """Spin the propeller up to its steady speed without moving the airframe.
+
+    JSBSim's trimmer finds the propeller's steady RPM with a 0.5 s time-marching
+    loop; from 0 RPM an electric engine's constant power means unbounded torque,
+    the loop overshoots and every trim fails ("udot doesn't appear to be
+    trimmable"). This freezes the four EOM integrators, runs ``seconds`` at
+    ``throttle`` so only the propeller spins up, and restores them. Returns the RPM.
+    """
+    saved = [fdm[p] for p in _INTEGRATORS]
+    for p in _INTEGRATORS:
+        fdm[p] = 0
+    fdm["fcs/throttle-cmd-norm"] = throttle
+    for _ in range(int(round(seconds / fdm.get_delta_t()))):
+        fdm.run()
+    for p, v in zip(_INTEGRATORS, saved):
+        fdm[p] = v
+    return fdm["propulsion/engine/propeller-rpm"]
+
+
+def trim_level(fdm, airspeed_mps: float, altitude_m: float = 100.0, heading_deg: float = 0.0,
+               lat_deg: float | None = None, lon_deg: float | None = None, prespin: bool = True) -> dict:
+    """JSBSim's full trim for straight-and-level flight at the given point; returns the trim point.
+
+    Afterwards the user-facing surface commands are zero at trim: the elevator
+    solution is in ``fcs/pitch-trim-cmd-norm`` (JSBSim puts it there) and the
+    lateral solution is moved from ``fcs/aileron-cmd-norm`` / ``fcs/rudder-cmd-norm``
+    into ``fcs/roll-trim-cmd-norm`` / ``fcs/yaw-trim-cmd-norm``; the throttle
+    trim stays in ``fcs/throttle-cmd-norm``. The clock is reset to 0.
+
+    Raises
+    ------
+    jsbsim.TrimFailureError
+    """
+    if lat_deg is not None:
+        fdm["ic/lat-geod-deg"] = lat_deg
+    if lon_deg is not None:
+        fdm["ic/long-gc-deg"] = lon_deg
+    fdm["ic/h-sl-ft"] = altitude_m / FT
+    fdm["ic/vt-fps"] = airspeed_mps / FT
+    fdm["ic/gamma-deg"] = 0.0
+    fdm["ic/psi-true-deg"] = heading_deg
+    fdm["ic/beta-deg"] = 0.0
+    fdm["ic/phi-deg"] = 0.0
+    for p in ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
+              "fcs/pitch-trim-cmd-norm", "fcs/roll-trim-cmd-norm", "fcs/yaw-trim-cmd-norm"):
+        fdm[p] = 0.0
+    fdm.run_ic()
+    if prespin:
+        prespin_propeller(fdm, 0.5)
+        fdm.run_ic()
+    fdm["simulation/do_simple_trim"] = 1  # raises TrimFailureError on failure
+    fdm["fcs/roll-trim-cmd-norm"] = fdm["fcs/roll-trim-cmd-norm"] + fdm["fcs/aileron-cmd-norm"]
+    fdm["fcs/aileron-cmd-norm"] = 0.0
+    fdm["fcs/yaw-trim-cmd-norm"] = fdm["fcs/yaw-trim-cmd-norm"] + fdm["fcs/rudder-cmd-norm"]
+    fdm["fcs/rudder-cmd-norm"] = 0.0
+    fdm.set_sim_time(0.0)
+    return trim_point(fdm)
+
+
+def trim_point(fdm) -> dict:
+    """The state and controls of a trimmed FDM, SI units."""
+    return {
+        "airspeed_mps": fdm["velocities/vt-fps"] * FT,
+        "altitude_m": fdm["position/h-sl-ft"] * FT,
+        "alpha_deg": fdm["aero/alpha-deg"],
+        "theta_deg": fdm["attitude/theta-deg"],
+        "phi_deg": fdm["attitude/phi-deg"],
+        "beta_deg": fdm["aero/beta-deg"],
+        "elevator_rad": fdm["fcs/elevator-pos-rad"],
+        "aileron_rad": fdm["fcs/aileron-pos-rad"],
+        "rudder_rad": fdm["fcs/rudder-pos-rad"],
+        "pitch_trim_norm": fdm["fcs/pitch-trim-cmd-norm"],
+        "roll_trim_norm": fdm["fcs/roll-trim-cmd-norm"],
+        "yaw_trim_norm": fdm["fcs/yaw-trim-cmd-norm"],
+        "throttle": fdm["fcs/throttle-cmd-norm"],
+        "prop_rpm": fdm["propulsion/engine/propeller-rpm"],
+        "thrust_N": fdm["propulsion/engine/thrust-lbs"] * LBF,
+    }

@@ -1,0 +1,343 @@
+"""JSBSim 6-DOF backend: several aircraft in lockstep, one ``FGFDMExec`` each, in one process.
+
+Per control step (the scenario's ``dt``) the backend runs ``k = fdm_hz * dt``
+FDM steps; in each it writes every aircraft's surface commands from the inner
+loop (:mod:`fwformation.autopilot`, batched over the aircraft), runs every
+FDM once, and reads every state back into arrays. Property access goes
+through cached ``FGPropertyNode`` objects (``get_node(...).get_double_value``),
+never strings in the loop: a mistyped string would silently create a new property.
+
+Frames. All aircraft share one NED frame about a reference point
+(:data:`ORIGIN_LAT_DEG`, :data:`ORIGIN_LON_DEG`, :data:`ORIGIN_ALT_M`; JSBSim's
+ground is at sea level, so altitude above ground is ``ORIGIN_ALT_M - z``).
+Positions come from each FDM's geodetic position through WGS-84 ECEF
+(:mod:`fwformation.frames`), velocities from ``velocities/v-north|east|down-fps``;
+everything outside this module is SI.
+
+The controlled frame is the inner loop's: the flight-path frame (``path``,
+x along the inertial velocity, roll integrated from the commanded
+``omega_x``) or the body frame (``rate``). What a follower feeds forward as
+its parents' twist is ``backend.parent_twist``: ``commanded`` (default) the
+parents' commands of the same step, as in the kinematic loop; ``measured``
+the twist measured on the aircraft, for the path frame
+``(omega_x, R^T (v x a)/|v|^2, |v|, 0, 0)`` with ``a`` a filtered finite
+difference of the velocity, for the body frame ``(p, q, r, u, 0, 0)``. The
+measured twist carries the parents' inner-loop oscillations down the DAG: on
+``paper_5_helix`` the worst second-half RMS slot error is 0.14 m with it and
+0.06 m with the commanded one (``tools/inner_loop_report.py``).
+
+Each aircraft starts trimmed straight and level (JSBSim's full trim) at its
+initial position, the heading of its initial attitude and the speed of its
+slot in the ideal formation at t = 0. ``backend.leader: virtual`` keeps the
+root kinematic (the exact reference) and flies only the followers.
+
+Faults end the run (:class:`fwformation.sim.SimulationFault`, naming the
+aircraft): a trim failure, a NaN, altitude above ground <= 0, alpha above the
+airframe's stall alpha, airspeed above its overspeed limit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from ..airframe import FT, AirframeError, find_airframe, load_fdm, trim_level
+from ..autopilot import Measurement, make_autopilot
+from ..formation import ideal_formation
+from ..frames import R_to_euler, ecef_to_ned, euler_to_R, geodetic_to_ecef, ned_to_geodetic
+from ..lie import se3_exp, se3_from_rp
+from ..sim import BackendState, SimulationFault
+
+__all__ = ["JSBSimBackend", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
+
+log = logging.getLogger(__name__)
+
+#: the shared NED frame's origin (PX4 SITL's default home), degrees and metres above sea level
+ORIGIN_LAT_DEG = 47.397742
+ORIGIN_LON_DEG = 8.545594
+ORIGIN_ALT_M = 0.0
+
+#: MIL-F-8785C Dryden turbulence through JSBSim's "Milspec" model (atmosphere/turb-type 3):
+#: (wind speed at 20 ft AGL in ft/s, probability-of-exceedance index), JSBSim FGWinds docs
+TURBULENCE_SETTINGS = {"none": None, "light": (25.0, 3), "moderate": (50.0, 4), "severe": (75.0, 6)}
+
+_READ = (
+    "position/lat-geod-rad",
+    "position/long-gc-rad",
+    "position/h-sl-ft",
+    "position/h-agl-ft",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "velocities/vt-fps",
+    "aero/alpha-rad",
+    "aero/beta-rad",
+    "accelerations/Nz",
+    "forces/fbz-gear-lbs",
+)
+_LAT, _LON, _H, _AGL, _VN, _VE, _VD, _PHI, _THE, _PSI, _P, _Q, _R, _VT, _ALPHA, _BETA, _NZ, _GEAR = range(len(_READ))
+_WRITE = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm")
+_ACCEL_TAU_S = 0.05  # low-pass of the finite-difference acceleration
+
+EXTRA_COLUMNS = (
+    "body_roll", "body_pitch", "body_yaw", "airspeed_mps", "alpha_rad", "beta_rad", "load_factor",
+    "cmd_aileron", "cmd_elevator", "cmd_rudder", "cmd_throttle",
+)
+
+
+def check_fdm_rate(scn) -> int:
+    """The number of FDM steps per control step, ``fdm_hz * dt``; ValueError unless whole."""
+    k = scn.backend.fdm_hz * scn.dt_s
+    if k < 1 - 1e-9 or abs(k - round(k)) > 1e-6:
+        raise ValueError(
+            f"fdm_hz * dt = {scn.backend.fdm_hz:g} * {scn.dt_s:g} = {k:.6g} must be a whole number >= 1 "
+            "(the controller runs every k-th FDM step)"
+        )
+    return int(round(k))
+
+
+def _rotate_to(a, b, v):
+    """Apply the minimal rotation taking unit vectors a to b to the vectors v (all (M, 3))."""
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=-1)
+    c = np.sum(a * b, axis=-1)
+    k = axis / np.maximum(s, 1e-15)[:, None]
+    ang = np.arctan2(s, c)
+    cos, sin = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    kv = np.sum(k * v, axis=-1, keepdims=True)
+    out = v * cos + np.cross(k, v) * sin + k * kv * (1 - cos)
+    return np.where((s > 1e-15)[:, None], out, v)
+
+
+class JSBSimBackend:
+    """Fly the agents on JSBSim aircraft (see the module docstring)."""
+
+    name = "jsbsim"
+
+    def __init__(self, origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M)):
+        self.lat0 = math.radians(origin[0])
+        self.lon0 = math.radians(origin[1])
+        self.alt0 = float(origin[2])
+        self.fdms = []
+        self.trims = []
+
+    # ------------------------------------------------------------ set-up
+    def start(self, scn, g0):
+        try:
+            self.k = check_fdm_rate(scn)
+        except ValueError as exc:
+            raise SimulationFault(f"backend.fdm_hz: {exc}") from None
+        spec, env = scn.backend, scn.environment
+        self.scn = scn
+        self.dt = scn.dt_s
+        self.h = 1.0 / spec.fdm_hz
+        n = scn.dag.n
+        self.n = n
+        self.kind = spec.inner_loop
+        self.virtual = spec.leader == "virtual"
+        self.flown = [i for i in range(n) if not (self.virtual and i == scn.dag.root)]
+        self.g_virtual = np.array(g0[scn.dag.root], dtype=float)
+        _, xi_ideal, _, _ = ideal_formation(scn, scn.reference.twist(0.0))
+        wind = np.asarray(env.wind_ned_mps, dtype=float)
+        gains, limits, trims = [], [], {"roll": [], "pitch": [], "yaw": [], "throttle": []}
+        self.airframes = []
+        self.nodes_r, self.nodes_w = [], []
+        for i in self.flown:
+            aid = scn.agents[i].id
+            name = scn.agents[i].aircraft or spec.aircraft
+            try:
+                af = find_airframe(name)
+                fdm = load_fdm(af, self.h)
+            except AirframeError as exc:
+                raise SimulationFault(f"{aid}: {exc}", aid) from None
+            lat, lon, h_sl = ned_to_geodetic(g0[i, :3, 3], self.lat0, self.lon0, self.alt0)
+            heading = R_to_euler(g0[i, :3, :3])[2]
+            speed = float(xi_ideal[i, 3])
+            course = np.array([math.cos(heading), math.sin(heading), 0.0])
+            air = speed * course - wind
+            airspeed = float(np.linalg.norm(air))
+            fdm["atmosphere/wind-north-fps"] = wind[0] / FT
+            fdm["atmosphere/wind-east-fps"] = wind[1] / FT
+            fdm["atmosphere/wind-down-fps"] = wind[2] / FT
+            air_heading = math.degrees(math.atan2(air[1], air[0])) % 360.0
+            try:
+                tp = trim_level(fdm, airspeed, h_sl, air_heading, math.degrees(lat), math.degrees(lon))
+            except Exception as exc:  # jsbsim.TrimFailureError and friends
+                raise SimulationFault(
+                    f"trim failed for {aid} ({name}): straight and level at {airspeed:.1f} m/s airspeed, "
+                    f"{h_sl:.0f} m, heading {air_heading:.0f} deg: {exc}", aid) from None
+            turb = TURBULENCE_SETTINGS[env.turbulence]
+            if turb:
+                fdm["atmosphere/turb-type"] = 3
+                fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = turb[0]
+                fdm["atmosphere/turbulence/milspec/severity"] = turb[1]
+            pm = fdm.get_property_manager()
+            self.nodes_r.append([pm.get_node(p, False) for p in _READ])
+            self.nodes_w.append([pm.get_node(p, False) for p in _WRITE])
+            if any(nd is None for nd in self.nodes_r[-1] + self.nodes_w[-1]):
+                missing = [p for p, nd in zip(_READ + _WRITE, self.nodes_r[-1] + self.nodes_w[-1]) if nd is None]
+                raise SimulationFault(f"{aid} ({name}): JSBSim has no property {missing[0]!r}", aid)
+            self.fdms.append(fdm)
+            self.trims.append(tp)
+            self.airframes.append(af)
+            gains.append(af.gains)
+            limits.append(af.limits)
+            trims["roll"].append(tp["roll_trim_norm"])
+            trims["pitch"].append(tp["pitch_trim_norm"])
+            trims["yaw"].append(tp["yaw_trim_norm"])
+            trims["throttle"].append(tp["throttle"])
+        m = len(self.flown)
+        self.m = m
+        self.autopilot = make_autopilot(self.kind, gains, limits, trims, self.h)
+        self.alpha_stall = np.array([float(af.limits.get("alpha_stall_rad", math.inf)) for af in self.airframes])
+        self.overspeed = np.array([float(af.limits.get("overspeed_mps", 1.15 * af.envelope_mps[1])) for af in self.airframes])
+        self.raw = np.zeros((m, len(_READ)))
+        self.surf = np.zeros((m, 4))
+        self.surf[:, 3] = trims["throttle"]
+        self._read()
+        self.v_prev = self._v_ned()
+        self.a_est = np.zeros((m, 3))
+        # the path frame starts on the velocity, with the initial attitude's y-axis made normal to it
+        x = self.v_prev / np.linalg.norm(self.v_prev, axis=-1, keepdims=True)
+        y0 = np.asarray(g0[self.flown, :3, 1], dtype=float)
+        y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        self.R_path = np.stack([x, y, np.cross(x, y)], axis=-1)
+        self.omega_x_applied = np.zeros(m)
+        log.info("JSBSim backend: %d aircraft, %g Hz, %d FDM steps per control step, inner loop %s",
+                 m, spec.fdm_hz, self.k, self.kind)
+        return self._state(np.asarray(xi_ideal, dtype=float))
+
+    # ----------------------------------------------------------- I/O
+    def _read(self):
+        raw = self.raw
+        for j, nodes in enumerate(self.nodes_r):
+            row = raw[j]
+            for c, nd in enumerate(nodes):
+                row[c] = nd.get_double_value()
+
+    def _v_ned(self):
+        return self.raw[:, _VN:_VD + 1] * FT
+
+    def _R_body(self):
+        return euler_to_R(self.raw[:, _PHI], self.raw[:, _THE], self.raw[:, _PSI])
+
+    def _positions(self):
+        ecef = geodetic_to_ecef(self.raw[:, _LAT], self.raw[:, _LON], self.raw[:, _H] * FT)
+        return ecef_to_ned(ecef, self.lat0, self.lon0, self.alt0)
+
+    def _measurement(self, R_body):
+        r = self.raw
+        return Measurement(
+            v_ned=self._v_ned(), a_ned=self.a_est, R_body=R_body, pqr=r[:, _P:_R + 1],
+            airspeed=r[:, _VT] * FT, alpha=r[:, _ALPHA], beta=r[:, _BETA], nz=r[:, _NZ],
+        )
+
+    # ----------------------------------------------------------- stepping
+    def step(self, commands):
+        commands = np.asarray(commands, dtype=float)
+        cmd = commands[self.flown]
+        h = self.h
+        for _ in range(self.k):
+            R_body = self._R_body()
+            frame = self.R_path if self.kind == "path" else R_body
+            sc, _diag = self.autopilot.update(self._measurement(R_body), frame, cmd[:, :3], cmd[:, 3])
+            self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3] = sc.aileron, sc.elevator, sc.rudder, sc.throttle
+            for j, fdm in enumerate(self.fdms):
+                w = self.nodes_w[j]
+                s = self.surf[j]
+                w[0].set_double_value(s[0])
+                w[1].set_double_value(s[1])
+                w[2].set_double_value(s[2])
+                w[3].set_double_value(s[3])
+                fdm.run()
+            self._read()
+            v = self._v_ned()
+            self.a_est += (h / (_ACCEL_TAU_S + h)) * ((v - self.v_prev) / h - self.a_est)
+            x_old = self.R_path[..., 0]
+            x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+            y = _rotate_to(x_old, x_new, self.R_path[..., 1])
+            roll = cmd[:, 0] * h
+            z = np.cross(x_new, y)
+            y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
+            y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
+            y /= np.linalg.norm(y, axis=-1, keepdims=True)
+            self.R_path = np.stack([x_new, y, np.cross(x_new, y)], axis=-1)
+            self.v_prev = v
+            self._check_faults()
+        if self.virtual:
+            r = self.scn.dag.root
+            self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
+        return self._state(commands)
+
+    def _check_faults(self):
+        r = self.raw
+        ids = [self.scn.agents[i].id for i in self.flown]
+        bad = ~np.all(np.isfinite(r), axis=1)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise SimulationFault("the JSBSim state is not finite (NaN)", ids[j])
+        agl = r[:, _AGL] * FT
+        touch = (agl <= 0.0) | (r[:, _GEAR] != 0.0)  # the contact points carry load: it is on the ground
+        if np.any(touch):
+            j = int(np.argmax(touch))
+            raise SimulationFault(f"hit the ground (ground contact, altitude above ground {agl[j]:.1f} m)", ids[j])
+        over = r[:, _ALPHA] > self.alpha_stall
+        if over.any():
+            j = int(np.argmax(over))
+            raise SimulationFault(
+                f"stalled: alpha = {math.degrees(r[j, _ALPHA]):.1f} deg above the stall alpha "
+                f"{math.degrees(self.alpha_stall[j]):.1f} deg", ids[j])
+        va = r[:, _VT] * FT
+        fast = va > self.overspeed
+        if fast.any():
+            j = int(np.argmax(fast))
+            raise SimulationFault(f"overspeed: airspeed {va[j]:.1f} m/s above {self.overspeed[j]:.1f} m/s", ids[j])
+
+    def _state(self, commands):
+        n = self.n
+        g = np.zeros((n, 4, 4))
+        xi = np.zeros((n, 6))
+        extras = {c: np.full(n, np.nan) for c in EXTRA_COLUMNS}
+        pos = self._positions()
+        R_body = self._R_body()
+        v = self._v_ned()
+        speed = np.linalg.norm(v, axis=-1)
+        f = self.flown
+        if self.kind == "path":
+            g[f] = se3_from_rp(self.R_path, pos)
+            w_perp = np.cross(v, self.a_est) / np.maximum(speed, 1e-6)[:, None] ** 2
+            w_body = np.einsum("mji,mj->mi", self.R_path, w_perp)
+            xi[f, 0] = commands[f, 0]
+            xi[f, 1:3] = w_body[:, 1:]
+            xi[f, 3] = speed
+        else:
+            g[f] = se3_from_rp(R_body, pos)
+            xi[f, :3] = self.raw[:, _P:_R + 1]
+            xi[f, 3] = np.einsum("mi,mi->m", R_body[..., 0], v)
+        if self.virtual:
+            r = self.scn.dag.root
+            g[r] = self.g_virtual
+            xi[r] = commands[r]
+        eul = R_to_euler(R_body)
+        r = self.raw
+        for c, val in zip(EXTRA_COLUMNS, (
+            eul[:, 0], eul[:, 1], eul[:, 2], r[:, _VT] * FT, r[:, _ALPHA], r[:, _BETA], r[:, _NZ],
+            self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3],
+        )):
+            extras[c][f] = val
+        if self.scn.backend.parent_twist == "commanded":
+            xi = None  # the controller passes on each parent's command of this step
+        return BackendState(g, xi, extras)
+
+    def close(self):
+        self.fdms = []
+        self.nodes_r, self.nodes_w = [], []
