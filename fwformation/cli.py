@@ -53,6 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
+    c.add_argument("--backend", default="kinematic", choices=("kinematic", "jsbsim"),
+                   help="jsbsim: also check the reference against each airframe's envelope (speed, load factor, bank, climb)")
 
     w = sub.add_parser(
         "sweep",
@@ -117,6 +119,19 @@ def cmd_check(args) -> int:
 
     scn = _load(args.scenario, args.duration)
     rep = check_scenario(scn)
+    if args.backend == "jsbsim":
+        from .airframe import find_airframe
+        from .formation import envelope_check
+
+        _check_jsbsim_inputs(scn)
+        virtual = scn.backend.leader == "virtual"
+
+        def limits_of(k):
+            if virtual and k == scn.dag.root:
+                return None
+            return find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits
+
+        rep = envelope_check(scn, rep, limits_of)
     if args.json:
         print(json.dumps(rep.to_dict(), indent=2))
         return EXIT_OK if rep.feasible else EXIT_INFEASIBLE

@@ -289,3 +289,84 @@ def _limit_problems(ac: AgentCheck, ts, v, wn, lim, what):
     if wn.max() > lim.alpha_radps + 1e-9:
         i = int(np.argmax(wn))
         ac.problems.append(f"{what} needs |omega| = {wn[i]:.4g} rad/s at t = {ts[i]:g} s, above alpha = {lim.alpha_radps:g} rad/s")
+
+
+def _reference_poses(scn, ts) -> np.ndarray:
+    """The reference's configuration at the sample times, integrated at the scenario's dt."""
+    from .lie import se3_exp
+
+    dt = scn.dt_s
+    ks = np.round(ts / dt).astype(int)
+    xi = scn.reference.twist(np.arange(ks[-1] + 1) * dt)
+    out = np.zeros((len(ts), 4, 4))
+    g = scn.reference.g0.copy()
+    j = 0
+    steps = se3_exp(dt * xi)
+    for k in range(ks[-1] + 1):
+        while j < len(ks) and ks[j] == k:
+            out[j] = g
+            j += 1
+        g = g @ steps[k]
+    return out
+
+
+def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
+    """Add a 6-DOF airframe's envelope to a check: speed, load factor, bank, climb rate.
+
+    ``limits_of(k)`` gives agent ``k``'s airframe limits (the ``limits`` section
+    of its YAML). Along the ideal formation of the whole run, each flown
+    agent's path must stay within the airspeed envelope, turn with a load
+    factor ``|a_n - g_perp| / g`` and a bank (the angle of that specific force
+    from the vertical plane through the velocity) within the limits, and climb
+    no faster than the airframe's full-power climb rate. Problems name the time
+    and the reference segment.
+    """
+    from .autopilot import GRAVITY_MPS2
+
+    ts = sample_times(scn, 2001)
+    xi0 = scn.reference.twist(ts)
+    h, xi, _, _ = ideal_formation(scn, xi0)
+    g_ref = _reference_poses(scn, ts)
+    segs = scn.reference.segments
+
+    def segment_of(t):
+        for i, s in enumerate(segs):
+            if s.until_s is None or t <= s.until_s:
+                return i
+        return len(segs) - 1
+
+    grav = np.array([0.0, 0.0, GRAVITY_MPS2])
+    for k, ac in enumerate(report.agents):
+        lim = limits_of(k)
+        if lim is None:
+            continue
+        R = g_ref[:, :3, :3] @ h[:, k, :3, :3]
+        x, y, z = R[..., 0], R[..., 1], R[..., 2]
+        V = xi[:, k, 3]
+        a_n = V[:, None] * (xi[:, k, 2:3] * y - xi[:, k, 1:2] * z)
+        f_n = a_n - (grav - np.sum(grav * x, axis=-1, keepdims=True) * x)
+        n = np.linalg.norm(f_n, axis=-1) / GRAVITY_MPS2
+        up = np.array([0.0, 0.0, -1.0])
+        l0 = up - np.sum(up * x, axis=-1, keepdims=True) * x
+        l0 /= np.maximum(np.linalg.norm(l0, axis=-1, keepdims=True), 1e-9)
+        y0 = np.cross(x, -l0)  # right, horizontal
+        bank = np.arctan2(np.sum(f_n * y0, axis=-1), np.sum(f_n * l0, axis=-1))
+        climb = -V * x[:, 2]
+        checks = []
+        lo, hi = lim.get("airspeed_envelope_mps", (0.0, np.inf))
+        checks.append((V < lo, lambda i: f"speed {V[i]:.1f} m/s below the airframe's {lo:g} m/s"))
+        checks.append((V > hi, lambda i: f"speed {V[i]:.1f} m/s above the airframe's {hi:g} m/s"))
+        if "max_load_factor" in lim:
+            nmax = float(lim["max_load_factor"])
+            checks.append((n > nmax, lambda i: f"load factor {n[i]:.2f} above {nmax:g}"))
+        if "max_bank_rad" in lim:
+            bmax = float(lim["max_bank_rad"])
+            checks.append((np.abs(bank) > bmax, lambda i: f"bank {np.degrees(bank[i]):.0f} deg beyond {np.degrees(bmax):.0f} deg"))
+        if "max_climb_rate_mps" in lim:
+            cmax = float(lim["max_climb_rate_mps"])
+            checks.append((climb > cmax, lambda i: f"climb rate {climb[i]:.1f} m/s above the {cmax:g} m/s full power gives"))
+        for bad, say in checks:
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                ac.problems.append(f"6-DOF: {say(i)} at t = {ts[i]:g} s (reference segment {segment_of(ts[i])})")
+    return report

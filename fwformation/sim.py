@@ -19,8 +19,9 @@ every row up to then and a status that says what happened.
 from __future__ import annotations
 
 import logging
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
 import numpy as np
@@ -40,6 +41,7 @@ __all__ = [
     "ControlOutput",
     "Recording",
     "make_controller",
+    "resolve_controller",
     "simulate",
 ]
 
@@ -240,6 +242,20 @@ class Recording:
         return R_to_euler(h[..., :3, :3]), h[..., :3, 3]
 
 
+def resolve_controller(scenario, backend_name: str):
+    """The scenario with ``prti_feedforward: auto`` made concrete for a backend.
+
+    ``finite_difference`` on the kinematic backend, whose parents' twists are
+    exact; ``none`` elsewhere, where the parents' twists carry turbulence and
+    inner-loop noise that a difference of ``R_bar`` amplifies.
+    """
+    c = scenario.controller
+    if c.prti_feedforward != "auto":
+        return scenario
+    ff = "finite_difference" if backend_name == "kinematic" else "none"
+    return replace(scenario, controller=replace(c, prti_feedforward=ff))
+
+
 def make_controller(scenario, engine: str = "auto"):
     """The formation controller: ``"numba"`` (compiled), ``"numpy"`` (the reference) or ``"auto"``."""
     if engine not in ("auto", "numba", "numpy"):
@@ -260,11 +276,11 @@ def _reference_stepper(engine: str):
     """``g exp(dt xi^)`` for the reference, compiled when the controller is."""
     if engine != "numpy":
         try:
-            from .fastctrl import integrate
+            from .fastctrl import integrate_one
         except ImportError:  # pragma: no cover
             pass
         else:
-            return lambda g, xi, dt: integrate(g[None], xi[None], dt)[0]
+            return integrate_one
     return lambda g, xi, dt: g @ se3_exp(dt * xi)
 
 
@@ -297,7 +313,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
     pe_all = np.zeros((K + 1, n))
     ae_all = np.zeros((K + 1, n))
     extras: dict = {}
-    ctrl = make_controller(scn, engine)
+    ctrl = make_controller(resolve_controller(scn, backend.name), engine)
     advance = _reference_stepper(engine)
     status, message, who, when = "ok", "", None, None
     rows = 0
@@ -307,7 +323,8 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
         state = backend.start(scn, initial_configurations(scn))
         for k in range(K + 1):
             g = state.g
-            if not np.all(np.isfinite(g)):
+            # the sum is finite when every entry is (cheap); the exact test only if not
+            if not math.isfinite(g.sum()) and not np.isfinite(g).all():
                 bad = int(np.argmax(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
                 raise SimulationFault("the state is not finite (NaN)", scn.agents[bad].id)
             out = ctrl.step(g_ref, xi_ref[k], g, state.xi)

@@ -13,7 +13,7 @@ from fwformation.feasibility import feasible_attitude
 from fwformation.formation import ideal_formation, initial_configurations
 from fwformation.lie import se3_exp, se3_from_rp, se3_inv
 from fwformation.scenario import bundled_dir, load_scenario
-from fwformation.sim import FormationController, simulate
+from fwformation.sim import FormationController, resolve_controller, simulate
 from fwformation.topology import convex_combination_twist
 
 from helpers import SMALL, write
@@ -105,7 +105,9 @@ def test_prti_feedforward_reduces_the_error_of_a_time_varying_reference(tmp_path
     )
     scn = load_scenario(write(tmp_path, text))
     scn = dataclasses.replace(scn, agents=tuple(dataclasses.replace(a, initial_position_error_m=(0, 0, 0), initial_attitude_error_rad=(0, 0, 0)) for a in scn.agents))
-    assert scn.controller.prti_feedforward == "finite_difference"  # the default
+    assert scn.controller.prti_feedforward == "auto"  # the default: finite_difference on the kinematic backend
+    assert resolve_controller(scn, "kinematic").controller.prti_feedforward == "finite_difference"
+    assert resolve_controller(scn, "jsbsim").controller.prti_feedforward == "none"
     with_ff = simulate(scn, get_backend("kinematic"))
     paper = simulate(_ctrl(scn, prti_feedforward="none"), get_backend("kinematic"))
     e_ff = with_ff.pos_err_m[:, 1:].max(axis=0)

@@ -39,7 +39,8 @@ class KinematicBackend:
             self._g = _integrate(self._g, commands, self._dt)
         else:  # pragma: no cover - numba is a declared dependency
             self._g = self._g @ se3_exp(self._dt * np.asarray(commands, dtype=float))
-        return BackendState(self._g.copy())
+        # a new array every step, never written in place: no defensive copy needed
+        return BackendState(self._g)
 
     def close(self) -> None:
         pass
