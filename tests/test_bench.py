@@ -1,0 +1,101 @@
+"""Smoke test of tools/bench.py: it runs with tiny sizes and writes the figures it promises.
+
+No timed assertions (shared, noisy machines): only that the run succeeds, the
+JSON has every section and key, and every figure is a positive number.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("numba")
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "bench.py"
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    r = subprocess.run([sys.executable, str(TOOL), "--quick", "--json", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(out.read_text()), r.stdout
+
+
+def test_sections_and_machine(bench):
+    res, text = bench
+    for key in ("machine", "config", "kinematic", "paper_10_table1", "cli", "memory", "jsbsim", "targets"):
+        assert key in res, key
+    m = res["machine"]
+    assert m["cpu"] and m["cores"] >= 1 and m["python"] and m["numpy"] and m["numba"]
+    assert res["config"]["quick"] is True and res["config"]["repeats"] >= 1
+    for heading in ("Kinematic", "paper_10_table1", "CLI start-up", "Peak memory", "JSBSim"):
+        assert heading in text
+
+
+def test_kinematic_figures(bench):
+    res, _ = bench
+    rows = res["kinematic"]
+    assert [r["n"] for r in rows] == sorted(r["n"] for r in rows) and len(rows) >= 2
+    for r in rows:
+        for k in ("median_s", "setup_s", "loop_s", "agent_steps_per_s", "us_per_agent_step",
+                  "agent_steps_per_s_whole_call", "cpu_s", "agent_steps_per_cpu_s"):
+            assert _positive(r[k]), (r["n"], k, r[k])
+        assert r["steps"] >= 2 and len(r["times_s"]) == r["runs"]
+        # one figure, two units: the ratio is exact by construction
+        assert r["agent_steps_per_s"] * r["us_per_agent_step"] == pytest.approx(1e6)
+
+
+def test_paper_cli_memory(bench):
+    res, _ = bench
+    p = res["paper_10_table1"]
+    for k in ("numba_s", "numba_cpu_s", "realtime_factor", "numpy_s_scaled", "numpy_over_numba"):
+        assert _positive(p[k]), k
+    assert p["agents"] == 10
+    c = res["cli"]
+    for k in ("python_startup_s", "help_s", "check_s", "help_over_python"):
+        assert _positive(c[k]), k
+    mm = res["memory"]
+    for k in ("peak_bytes", "recording_bytes", "peak_bytes_per_1000_agents", "recording_bytes_per_1000_agents_per_step"):
+        assert _positive(mm[k]), k
+    assert mm["peak_bytes"] >= mm["recording_bytes"]  # the recording lives inside the traced peak
+
+
+def test_jsbsim_figures(bench):
+    res, _ = bench
+    j = res["jsbsim"]
+    assert j["rate_hz"] == 120.0 and j["rows"]
+    assert _positive(j["load_and_trim_s_per_aircraft"])
+    for r in j["rows"]:
+        assert _positive(r["bare_s_per_aircraft_step"])
+        if j["cosim_available"] and r["cosim_error"] is None:
+            assert _positive(r["cosim_s_per_aircraft_step"]) and _positive(r["cosim_over_bare"])
+        elif not j["cosim_available"]:
+            assert r["cosim_s_per_aircraft_step"] is None and "not yet merged" in j["cosim_note"]
+
+
+def test_swarm_generator_is_a_valid_feasible_scenario():
+    sys.path.insert(0, str(TOOL.parent))
+    try:
+        from bench import swarm_scenario
+    finally:
+        sys.path.remove(str(TOOL.parent))
+    from fwformation.formation import check_scenario
+
+    for n in (1, 10, 57):
+        scn = swarm_scenario(n, duration=1.0)
+        assert scn.dag.n == n
+        if n >= 10:
+            assert any(len(p) == 2 for p in scn.dag.parents)  # some two-parent nodes
+            assert len(scn.dag.levels) > 2
+        assert check_scenario(scn).feasible

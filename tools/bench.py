@@ -1,0 +1,567 @@
+#!/usr/bin/env python
+"""Benchmark fwformation on this machine: one table, optionally JSON.
+
+Usage::
+
+    python tools/bench.py [--json FILE] [--quick] [--repeats R]
+
+Every timing is the median of ``R`` repeated runs (default 5; ``--quick``: 2)
+measured in this process after a warm-up run, so Numba's compile (or cache
+load) time is never counted; every comparison is a ratio of two figures
+measured in the same invocation. ``--quick`` uses tiny sizes (the smoke test,
+``tests/test_bench.py``); its figures are not meaningful.
+
+Sections
+
+1. Kinematic: ``simulate(scn, KinematicBackend())`` (controller, exact
+   integration, in-memory recording) on a generated formation of N = 10, 100,
+   1000 agents: a wedge front (two chains back from the root) with a column
+   trailing every front position and every third node of a column following
+   two parents (weights 0.5); constant-twist reference omega = (-0.01, 0,
+   0.05) rad/s, v = 20 m/s; 8 m spacing; fixed pseudo-random initial
+   errors. The whole
+   ``simulate`` call is timed (set-up included). Agent-steps = N x steps.
+2. ``paper_10_table1`` (10 UAVs, 100 s at dt = 0.01): ``simulate`` only, no
+   plots, no start-up; the numpy reference engine on the first 10 s, scaled
+   by 10, as a ratio.
+3. CLI start-up: ``fwformation --help`` and ``fwformation check
+   paper_5_helix`` as subprocesses, beside ``python -c pass``.
+4. Peak memory: tracemalloc's peak during ``simulate`` for N = 1000 and a
+   fixed number of steps, split into the recording (which grows with the
+   steps) and the rest; JSBSim: resident-set growth per loaded and trimmed
+   aircraft.
+5. JSBSim: N = 1, 5, 10, 20 trimmed instances of ``aircraft/aerosonde`` at
+   120 Hz, the cost of ``fdm.run()`` alone per aircraft-step (no project
+   code), and -- once ``fwformation.backends`` lists ``"jsbsim"`` -- the full
+   co-simulation's cost per aircraft-step (``simulate`` with that backend,
+   its ``start`` excluded) and the ratio co-sim / bare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import platform
+import random
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+import tracemalloc
+from importlib import metadata
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+
+#: issue 5's targets
+TARGET_AGENT_STEPS_PER_S = 1_000_000  # at N = 1000, one core
+TARGET_PAPER10_S = 0.3
+TARGET_HELP_S = 0.3
+TARGET_COSIM_OVER_BARE = 1.3  # at N = 10
+JSBSIM_HZ = 120.0
+
+
+# ------------------------------------------------------------ the scenario
+def swarm_dict(n: int, duration: float = 10.0, dt: float = 0.01, spacing: float = 8.0,
+               omega=(-0.01, 0.0, 0.05), v: float = 20.0, seed: int = 0,
+               leader_limits=(0.3, 15.0, 25.0), follower_limits=(0.6, 5.0, 60.0)) -> dict:
+    """A scenario mapping (the YAML format) with ``n`` agents.
+
+    Layout: a front row of ``w`` (odd, about sqrt(n)) agents, the root in the
+    middle and two chains back from it (a wedge: each one ``spacing`` behind
+    and beside its neighbour); behind every front agent a column, each agent
+    ``spacing`` behind the one before; every third column agent (not in the
+    last column) has two parents, the one ahead and the one ahead in the next
+    column, with weight 0.5 and the offset that puts it back in its column.
+    """
+    if n < 1:
+        raise ValueError("n must be >= 1")
+    w = max(3, int(round(math.sqrt(n))) | 1)
+    half = w // 2
+    s = float(spacing)
+    grid: dict = {}  # (row, col) -> id
+    agents = [{"id": "L", "parents": []}]
+    grid[(0, 0)] = "L"
+    rng = random.Random(seed)  # fixed initial errors, ~1 m and ~2 deg per axis
+
+    def add(r, c, parents, offset, weights=None):
+        aid = f"A{r}_{c}"
+        err = {"position": [round(rng.gauss(0, 1.0), 3) for _ in range(3)],
+               "euler_deg": [round(rng.gauss(0, 2.0), 3) for _ in range(3)]}
+        a = {"id": aid, "parents": parents, "offset": offset, "initial_error": err}
+        if weights:
+            a["weights"] = weights
+        agents.append(a)
+        grid[(r, c)] = aid
+
+    cols = [0] + [c for k in range(1, half + 1) for c in (k, -k)]
+    for c in cols[1:]:  # the wedge: each front agent back and beside its inner neighbour
+        if len(agents) >= n:
+            break
+        inner = c - 1 if c > 0 else c + 1
+        add(0, c, [grid[(0, inner)]], [-s, s if c > 0 else -s, 0.0])
+    r = 1
+    while len(agents) < n:
+        for c in range(-half, half + 1):
+            if len(agents) >= n:
+                break
+            ahead = grid[(r - 1, c)]
+            right = grid.get((r - 1, c + 1))
+            if right is not None and (r + c) % 3 == 0:
+                add(r, c, [ahead, right], [-s, -s / 2, 0.0], [0.5])
+            else:
+                add(r, c, [ahead], [-s, 0.0, 0.0])
+        r += 1
+    return {
+        "name": f"bench-swarm-{n}",
+        "duration": float(duration),
+        "dt": float(dt),
+        "seed": int(seed),
+        "reference": {"v": float(v), "omega": [float(x) for x in omega],
+                      "initial": {"position": [0.0, 0.0, -300.0], "euler_deg": [0.0, 0.0, 0.0]}},
+        "controller": {"kp": 0.5, "ka": 1.0},
+        "limits": {"leader": {"alpha": leader_limits[0], "v": list(leader_limits[1:])},
+                   "follower": {"alpha": follower_limits[0], "v": list(follower_limits[1:])}},
+        "agents": agents,
+    }
+
+
+def swarm_scenario(n: int, **kw):
+    from fwformation.scenario import parse_scenario
+
+    return parse_scenario(swarm_dict(n, **kw), f"<bench swarm {n}>")
+
+
+# ------------------------------------------------------------------ helpers
+def median_time(fn, repeats: int) -> tuple[float, list, float]:
+    """Median wall time, every wall time, and the median CPU time of this process.
+
+    CPU time beside wall time shows how much of a figure is waiting for a
+    core on a shared machine (wall / CPU > 1 on an idle core means contention).
+    """
+    ts, cs = [], []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
+    return statistics.median(ts), ts, statistics.median(cs)
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def machine() -> dict:
+    cpu = platform.processor() or "unknown"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        usable = os.cpu_count()
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "cores_usable": usable,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": _version("numpy"),
+        "numba": _version("numba"),
+        "jsbsim": _version("jsbsim"),
+        "fwformation": _version("fwformation"),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
+def _rss_bytes() -> int:
+    """Resident set size now (Linux /proc), else 0."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+# -------------------------------------------------------------- 1 kinematic
+def bench_kinematic(sizes, steps_of, repeats):
+    """Whole ``simulate`` calls of K steps and of 1 step (the set-up: initial
+    states, controller tables, recording arrays); the loop's throughput is
+    ``N (K - 1) / (t_K - t_1)``."""
+    from fwformation.backends.kinematic import KinematicBackend
+    from fwformation.sim import simulate
+
+    rows = []
+    for n in sizes:
+        k = steps_of(n)
+        scn = swarm_scenario(n, duration=k * 0.01)
+        one = scn.with_duration(0.01)
+        warm = simulate(scn.with_duration(min(k, 5) * 0.01), KinematicBackend())
+        if warm.status != "ok":
+            raise RuntimeError(f"bench swarm {n}: {warm.status}: {warm.message}")
+        med, ts, cpu = median_time(lambda: simulate(scn, KinematicBackend()), repeats)
+        setup, _, setup_cpu = median_time(lambda: simulate(one, KinematicBackend()), repeats)
+        loop = max(med - setup, 1e-9)
+        loop_cpu = max(cpu - setup_cpu, 1e-9)
+        rows.append({"n": n, "steps": k, "runs": repeats, "median_s": med, "times_s": ts, "setup_s": setup,
+                     "loop_s": loop, "agent_steps_per_s": n * (k - 1) / loop,
+                     "us_per_agent_step": loop / (n * (k - 1)) * 1e6,
+                     "agent_steps_per_s_whole_call": n * k / med,
+                     "cpu_s": cpu, "setup_cpu_s": setup_cpu, "agent_steps_per_cpu_s": n * (k - 1) / loop_cpu})
+    return rows
+
+
+# ---------------------------------------------------------- 2 paper table 1
+def bench_paper10(repeats, quick):
+    from fwformation.backends.kinematic import KinematicBackend
+    from fwformation.scenario import bundled_dir, load_scenario
+    from fwformation.sim import simulate
+
+    scn = load_scenario(bundled_dir("scenarios") / "paper_10_table1.yaml")
+    if quick:
+        scn = scn.with_duration(1.0)
+    simulate(scn.with_duration(0.1), KinematicBackend())  # warm-up (compile / cache load)
+    med, ts, cpu = median_time(lambda: simulate(scn, KinematicBackend()), repeats)
+    part = min(scn.duration_s, 0.2 if quick else 10.0)
+    short = scn.with_duration(part)
+    simulate(short.with_duration(0.1), KinematicBackend(), engine="numpy")
+    med_np, ts_np, cpu_np = median_time(lambda: simulate(short, KinematicBackend(), engine="numpy"), repeats)
+    numpy_full = med_np * scn.duration_s / part
+    return {
+        "duration_s": scn.duration_s, "dt_s": scn.dt_s, "steps": scn.n_steps, "agents": scn.dag.n,
+        "runs": repeats, "numba_s": med, "numba_times_s": ts, "numba_cpu_s": cpu,
+        "realtime_factor": scn.duration_s / med,
+        "numpy_measured_duration_s": part, "numpy_measured_s": med_np, "numpy_times_s": ts_np,
+        "numpy_s_scaled": numpy_full, "numpy_over_numba": numpy_full / med,
+        "numpy_cpu_over_numba_cpu": cpu_np * scn.duration_s / part / cpu,
+    }
+
+
+# ----------------------------------------------------------------- 3 CLI
+def _cli_cmd():
+    exe = shutil.which("fwformation")
+    if exe:
+        return [exe]
+    return [sys.executable, "-m", "fwformation.cli"]
+
+
+def bench_cli(repeats):
+    env = dict(os.environ)
+    env.pop("FWFORMATION_DEBUG", None)
+
+    def run(cmd, ok=(0,)):
+        def f():
+            r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, cwd=REPO)
+            if r.returncode not in ok:
+                raise RuntimeError(f"{' '.join(cmd)} exited {r.returncode}: {r.stderr.decode()[-500:]}")
+        f()  # warm the file cache
+        return median_time(f, repeats)[:2]
+
+    cli = _cli_cmd()
+    py, py_ts = run([sys.executable, "-c", "pass"])
+    hp, hp_ts = run(cli + ["--help"])
+    ck, ck_ts = run(cli + ["check", "paper_5_helix"], ok=(0, 1))
+    return {"runs": repeats, "command": cli, "python_startup_s": py, "help_s": hp, "check_s": ck,
+            "help_times_s": hp_ts, "check_times_s": ck_ts, "help_over_python": hp / py}
+
+
+# -------------------------------------------------------------- 4 memory
+def bench_memory(n, steps):
+    import numpy as np
+
+    from fwformation.backends.kinematic import KinematicBackend
+    from fwformation.sim import simulate
+
+    scn = swarm_scenario(n, duration=steps * 0.01)
+    simulate(scn.with_duration(0.02), KinematicBackend())  # warm-up outside the trace
+    tracemalloc.start()
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
+    rec = simulate(scn, KinematicBackend())
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    arrays = [rec.t, rec.g, rec.cmd, rec.active, rec.pos_err_m, rec.att_err_rad, *rec.extras.values()]
+    rec_bytes = int(sum(np.asarray(a).nbytes for a in arrays))
+    rows = rec.n_rows
+    per1000 = 1000.0 / n
+    return {
+        "n": n, "steps": steps, "rows": rows,
+        "measured": "tracemalloc peak of Python/numpy allocations during simulate() (Numba-internal temporaries not traced)",
+        "peak_bytes": peak,
+        "recording_bytes": rec_bytes,
+        "peak_bytes_per_1000_agents": peak * per1000,
+        "recording_bytes_per_1000_agents_per_step": rec_bytes / rows * per1000,
+        "other_bytes_per_1000_agents": max(peak - rec_bytes, 0) * per1000,
+    }
+
+
+# --------------------------------------------------------------- 5 JSBSim
+class _TimedBackend:
+    """Wraps a backend to time its ``start`` (trim, set-up), which the co-sim figure excludes."""
+
+    def __init__(self, inner):
+        self._inner = inner
+        self.start_s = 0.0
+        self.name = inner.name
+
+    def start(self, scenario, g0):
+        t0 = time.perf_counter()
+        try:
+            return self._inner.start(scenario, g0)
+        finally:
+            self.start_s += time.perf_counter() - t0
+
+    def step(self, commands):
+        return self._inner.step(commands)
+
+    def close(self):
+        return self._inner.close()
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def _cosim(n, duration, repeats):
+    """Full co-simulation cost per aircraft-step, the backend's ``start`` (load,
+    trim) excluded: ``simulate`` on a swarm of ``n`` Aerosondes at 120 Hz with
+    the controller at the FDM rate (dt = 1/120 s, as the bundled scenarios run
+    it at their 100 Hz). Returns (seconds per aircraft-step or None, note)."""
+    from fwformation.backends import get_backend
+    from fwformation.sim import simulate
+
+    dt = 1.0 / JSBSIM_HZ
+    steps = int(round(duration / dt))
+    d = swarm_dict(n, duration=steps * dt, dt=dt, spacing=15.0, omega=(0.0, 0.0, 0.02), v=23.0,
+                   leader_limits=(0.3, 20.0, 26.0), follower_limits=(0.5, 18.0, 32.0))
+    d["backend"] = {"fdm_hz": JSBSIM_HZ, "aircraft": "aerosonde", "inner_loop": "path", "leader": "aircraft"}
+    from fwformation.scenario import parse_scenario
+
+    scn = parse_scenario(d, f"<bench co-sim {n}>")
+
+    def once():
+        b = _TimedBackend(get_backend("jsbsim"))
+        t0 = time.perf_counter()
+        rec = simulate(scn, b)
+        wall = time.perf_counter() - t0 - b.start_s
+        if rec.status != "ok":
+            raise RuntimeError(f"co-sim N={n}: {rec.status}: {rec.message} ({rec.fault_agent})")
+        flown = len(getattr(b, "flown", range(n)))
+        per_control = int(getattr(b, "k", 1))
+        return wall / (flown * (rec.n_rows - 1) * per_control)
+
+    once()  # warm-up
+    return statistics.median(once() for _ in range(repeats)), None
+
+
+def _rss_probe(n: int) -> dict:
+    """Run in a fresh interpreter (``--rss-probe N``): RSS before, after one, after N trimmed aircraft."""
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    sys.path.insert(0, str(HERE))
+    from check_aircraft import load_aerosonde, trim_level  # noqa: E402
+
+    out = {"rss0": _rss_bytes()}
+    keep = []
+    for i in range(n):
+        f = load_aerosonde(1.0 / JSBSIM_HZ)
+        trim_level(f, 25.0, 100.0)
+        for _ in range(120):
+            f.run()
+        keep.append(f)
+        if i == 0:
+            out["rss1"] = _rss_bytes()
+    out["rssn"] = _rss_bytes()
+    out["n"] = n
+    return out
+
+
+def bench_jsbsim(sizes, steps, repeats, cosim_duration):
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    sys.path.insert(0, str(HERE))
+    from check_aircraft import load_aerosonde, trim_level  # noqa: E402
+
+    from fwformation.backends import BACKENDS
+
+    nmax = max(sizes)
+    fdms = []
+    t0 = time.perf_counter()
+    for _ in range(nmax):
+        f = load_aerosonde(1.0 / JSBSIM_HZ)
+        trim_level(f, 25.0, 100.0)
+        fdms.append(f)
+    load_s = (time.perf_counter() - t0) / nmax
+    probe = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--rss-probe", str(nmax)],
+                           capture_output=True, text=True)
+    rss = None
+    if probe.returncode == 0:
+        pr = json.loads(probe.stdout.strip().splitlines()[-1])
+        rss = (pr["rssn"] - pr["rss1"]) / (nmax - 1) if nmax > 1 else pr["rss1"] - pr["rss0"]
+    rows = []
+    have = "jsbsim" in BACKENDS
+    note = None if have else "n/a (6-DOF backend not yet merged)"
+    for n in sizes:
+        group = fdms[:n]
+
+        def loop():
+            for _ in range(steps):
+                for f in group:
+                    f.run()
+
+        loop()  # warm-up
+        med, ts, cpu = median_time(loop, repeats)
+        bare = med / (steps * n)
+        row = {"n": n, "steps": steps, "runs": repeats, "bare_s_per_aircraft_step": bare,
+               "bare_times_s": ts, "bare_cpu_s_per_aircraft_step": cpu / (steps * n),
+               "cosim_s_per_aircraft_step": None, "cosim_over_bare": None, "cosim_error": None}
+        if have:
+            try:
+                co, _ = _cosim(n, cosim_duration, repeats)
+            except Exception as exc:  # the 6-DOF backend is young: report, do not die
+                row["cosim_error"] = f"{type(exc).__name__}: {exc}"
+            else:
+                row["cosim_s_per_aircraft_step"] = co
+                row["cosim_over_bare"] = co / bare
+        rows.append(row)
+    return {
+        "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "straight and level, 25 m/s, 100 m",
+        "cosim_available": have, "cosim_note": note,
+        "load_and_trim_s_per_aircraft": load_s,
+        "rss_bytes_per_aircraft": rss,
+        "rss_measured": f"VmRSS growth from the first to the last of {nmax} loaded and trimmed aircraft, "
+                        f"per aircraft, in a fresh interpreter",
+        "rows": rows,
+    }
+
+
+# ------------------------------------------------------------------ report
+def _fmt_rate(x):
+    return f"{x:,.0f}"
+
+
+def print_report(res: dict) -> None:
+    m = res["machine"]
+    R = res["config"]["repeats"]
+    print(f"fwformation bench{' --quick (tiny sizes, figures not meaningful)' if res['config']['quick'] else ''}")
+    print(f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), {m['platform']}")
+    print(f"         Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, jsbsim {m['jsbsim']}"
+          f"; load average at start {', '.join(f'{x:.2f}' for x in m['load_average'] or [])}")
+    print(f"every time: median of {R} runs after a warm-up (Numba compile excluded); ratios from this run")
+    print()
+    if "kinematic" in res:
+        print("1. Kinematic: simulate() + KinematicBackend, generated wedge/chain DAG, constant twist")
+        print("   loop = whole call - 1-step call (set-up); agent-steps/s = N (steps - 1) / loop")
+        print("   (CPU column: the same from process CPU time, i.e. without waiting for a core)")
+        print(f"   {'N':>6} {'steps':>6} {'whole s':>9} {'set-up s':>9} {'agent-steps/s':>14} {'us/agent-step':>14}"
+              f" {'whole call':>12} {'CPU':>12}")
+        for r in res["kinematic"]:
+            print(f"   {r['n']:6d} {r['steps']:6d} {r['median_s']:9.4f} {r['setup_s']:9.4f} "
+                  f"{_fmt_rate(r['agent_steps_per_s']):>14} {r['us_per_agent_step']:14.3f} "
+                  f"{_fmt_rate(r['agent_steps_per_s_whole_call']):>12} {_fmt_rate(r['agent_steps_per_cpu_s']):>12}")
+        big = max(res["kinematic"], key=lambda r: r["n"])
+        ok = big["agent_steps_per_s"] >= TARGET_AGENT_STEPS_PER_S
+        verdict = "not judged (--quick)" if big["n"] != 1000 else ("met" if ok else "MISSED")
+        print(f"   target >= {_fmt_rate(TARGET_AGENT_STEPS_PER_S)} agent-steps/s at N = 1000: "
+              f"{verdict} (N = {big['n']}: {_fmt_rate(big['agent_steps_per_s'])})")
+        print()
+    if "paper_10_table1" in res:
+        p = res["paper_10_table1"]
+        print(f"2. paper_10_table1: {p['agents']} UAVs, {p['duration_s']:g} s at dt {p['dt_s']:g} ({p['steps']} steps), simulate() only")
+        verdict = "not judged (--quick)" if res["config"]["quick"] else \
+            ("met" if p["numba_s"] <= TARGET_PAPER10_S else "MISSED")
+        print(f"   numba engine  {p['numba_s']:8.3f} s   {p['realtime_factor']:8.0f} x real time   "
+              f"target <= {TARGET_PAPER10_S} s: {verdict}   (CPU {p['numba_cpu_s']:.3f} s)")
+        print(f"   numpy engine  {p['numpy_s_scaled']:8.3f} s   (measured on {p['numpy_measured_duration_s']:g} s, scaled)"
+              f"   numpy / numba = {p['numpy_over_numba']:.1f}")
+        print()
+    if "cli" in res:
+        c = res["cli"]
+        print(f"3. CLI start-up (subprocess wall time, median of {c['runs']})")
+        print(f"   python -c pass                     {c['python_startup_s']:7.3f} s")
+        print(f"   fwformation --help                 {c['help_s']:7.3f} s   target <= {TARGET_HELP_S} s: "
+              f"{'met' if c['help_s'] <= TARGET_HELP_S else 'MISSED'}")
+        print(f"   fwformation check paper_5_helix    {c['check_s']:7.3f} s")
+        print()
+    if "memory" in res:
+        mm = res["memory"]
+        print(f"4. Peak memory (tracemalloc, simulate() with N = {mm['n']}, {mm['steps']} steps)")
+        print(f"   per 1000 kinematic agents: peak {mm['peak_bytes_per_1000_agents'] / 2**20:.2f} MiB = "
+              f"recording {mm['recording_bytes_per_1000_agents_per_step'] / 1024:.1f} KiB/step x {mm['rows']} rows "
+              f"+ {mm['other_bytes_per_1000_agents'] / 2**20:.2f} MiB other")
+        if "jsbsim" in res and res["jsbsim"]["rss_bytes_per_aircraft"] is not None:
+            print(f"   per JSBSim aircraft (RSS growth per loaded, trimmed instance, fresh interpreter): "
+                  f"{res['jsbsim']['rss_bytes_per_aircraft'] / 2**20:.2f} MiB")
+        print()
+    if "jsbsim" in res:
+        j = res["jsbsim"]
+        print(f"5. JSBSim Aerosonde at {j['rate_hz']:g} Hz ({j['trim']}; load + trim {j['load_and_trim_s_per_aircraft']:.2f} s each)")
+        print(f"   {'N':>4} {'bare us/aircraft-step':>22} {'co-sim us/aircraft-step':>24} {'co-sim/bare':>12}")
+        for r in j["rows"]:
+            if r["cosim_s_per_aircraft_step"] is None:
+                co, ratio = j["cosim_note"] or ("error (see JSON)" if r.get("cosim_error") else "n/a"), ""
+            else:
+                co, ratio = f"{r['cosim_s_per_aircraft_step'] * 1e6:.1f}", f"{r['cosim_over_bare']:.2f}"
+            print(f"   {r['n']:4d} {r['bare_s_per_aircraft_step'] * 1e6:22.1f} {co:>24} {ratio:>12}")
+        print()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+    ap.add_argument("--quick", action="store_true", help="tiny sizes, for the smoke test")
+    ap.add_argument("--repeats", type=int, help="runs per timing (default 5, --quick 2)")
+    ap.add_argument("--rss-probe", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--skip", nargs="*", default=[], choices=("kinematic", "paper", "cli", "memory", "jsbsim"),
+                    help="sections to leave out")
+    args = ap.parse_args(argv)
+    if args.rss_probe:
+        print(json.dumps(_rss_probe(args.rss_probe)))
+        return 0
+    quick = args.quick
+    R = args.repeats or (2 if quick else 5)
+    res: dict = {"machine": machine(), "config": {"quick": quick, "repeats": R, "argv": sys.argv[1:]}}
+    if "kinematic" not in args.skip:
+        sizes = (10, 30) if quick else (10, 100, 1000)
+        steps_of = (lambda n: 20) if quick else (lambda n: {10: 2000, 100: 1000}.get(n, 300))
+        res["kinematic"] = bench_kinematic(sizes, steps_of, R)
+    if "paper" not in args.skip:
+        res["paper_10_table1"] = bench_paper10(R, quick)
+    if "cli" not in args.skip:
+        res["cli"] = bench_cli(2 if quick else 5)
+    if "memory" not in args.skip:
+        res["memory"] = bench_memory(50 if quick else 1000, 10 if quick else 100)
+    if "jsbsim" not in args.skip:
+        res["jsbsim"] = bench_jsbsim((1, 2) if quick else (1, 5, 10, 20), 24 if quick else 600, R,
+                                     0.5 if quick else 5.0)
+    t = {}
+    if "kinematic" in res:
+        big = max(res["kinematic"], key=lambda r: r["n"])
+        t["kinematic_agent_steps_per_s_at_1000"] = {
+            "target": TARGET_AGENT_STEPS_PER_S, "value": big["agent_steps_per_s"] if big["n"] == 1000 else None}
+    if "paper_10_table1" in res and not quick:
+        t["paper_10_table1_s"] = {"target": TARGET_PAPER10_S, "value": res["paper_10_table1"]["numba_s"]}
+    if "cli" in res:
+        t["help_s"] = {"target": TARGET_HELP_S, "value": res["cli"]["help_s"]}
+    if "jsbsim" in res:
+        r10 = [r for r in res["jsbsim"]["rows"] if r["n"] == 10]
+        t["cosim_over_bare_at_10"] = {"target": TARGET_COSIM_OVER_BARE,
+                                      "value": r10[0]["cosim_over_bare"] if r10 else None}
+    res["targets"] = t
+    print_report(res)
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
