@@ -311,15 +311,17 @@ def _reference_poses(scn, ts) -> np.ndarray:
 
 
 def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
-    """Add a 6-DOF airframe's envelope to a check: speed, load factor, bank, climb rate.
+    """Add a 6-DOF airframe's envelope to a check: speed, load factor, bank, climb and descent rates.
 
     ``limits_of(k)`` gives agent ``k``'s airframe limits (the ``limits`` section
     of its YAML). Along the ideal formation of the whole run, each flown
     agent's path must stay within the airspeed envelope, turn with a load
     factor ``|a_n - g_perp| / g`` and a bank (the angle of that specific force
-    from the vertical plane through the velocity) within the limits, and climb
-    no faster than the airframe's full-power climb rate. Problems name the time
-    and the reference segment.
+    from the vertical plane through the velocity) within the limits, climb no
+    faster than the airframe's full-power climb rate and descend no faster
+    than it can at idle without gaining speed (the kinematic model holds the
+    speed in a dive, a glider cannot). Problems name the time and the
+    reference segment.
     """
     from .autopilot import GRAVITY_MPS2
 
@@ -365,6 +367,9 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
         if "max_climb_rate_mps" in lim:
             cmax = float(lim["max_climb_rate_mps"])
             checks.append((climb > cmax, lambda i: f"climb rate {climb[i]:.1f} m/s above the {cmax:g} m/s full power gives"))
+        if "max_descent_rate_mps" in lim:
+            dmax = float(lim["max_descent_rate_mps"])
+            checks.append((-climb > dmax, lambda i: f"descent rate {-climb[i]:.1f} m/s above the {dmax:g} m/s it can hold its speed in (idle glide)"))
         for bad, say in checks:
             if np.any(bad):
                 i = int(np.argmax(bad))

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
@@ -262,12 +263,16 @@ def make_controller(scenario, engine: str = "auto"):
         raise ValueError(f"engine must be auto, numba or numpy, got {engine!r}")
     if engine != "numpy":
         try:
+            from numba.core.errors import NumbaPerformanceWarning
+
             from .fastctrl import FastFormationController
         except ImportError:  # pragma: no cover - numba is a declared dependency
             if engine == "numba":
                 raise
             log.info("numba is not available: using the numpy controller")
         else:
+            # compile-time advice about array layouts, not a problem of the run
+            warnings.filterwarnings("ignore", category=NumbaPerformanceWarning)
             return FastFormationController(scenario)
     return FormationController(scenario)
 

@@ -74,6 +74,9 @@ limits:
                                                 #   18 m/s (15 m/s saturates it); max: trim throttle 0.77 at
                                                 #   38 m/s (0.90 at 40, ~41 m/s is the level-flight maximum)
   max_climb_rate_mps: 5.0                       # [check] full-throttle climb is ~5 m/s at 20-25 m/s
+  max_descent_rate_mps: 4.0                     # [ours] a steady descent at constant speed needs drag >= m g sin(gamma)
+                                                #   at idle: the book's polar gives L/D ~ 6-8 at 20-30 m/s, so a
+                                                #   glide of 7-9 deg, 3-4 m/s; steeper dives gain speed
 
 # Straight-and-level trims at 100 m [check] (python tools/check_aircraft.py).  elevator_rad is the
 # surface position; pitch/roll/yaw trims are the *-trim-cmd-norm values after trim_level().
