@@ -316,6 +316,18 @@ def cmd_sweep(args) -> int:
                          backend=args.backend, allow_infeasible=args.allow_infeasible, acmi=acmi)
     except (ScenarioError, SweepError) as exc:
         raise CliError(str(exc)) from None
+    if plan.backend == "jsbsim":  # the backend's own input checks, as `run` makes them, once per combination
+        from .scenario import parse_scenario
+
+        seen = set()
+        for r in plan.runs:
+            combo = tuple(r.params.items())
+            if combo not in seen:
+                seen.add(combo)
+                try:
+                    _check_jsbsim_inputs(parse_scenario(r.data, plan.file))
+                except CliError as exc:
+                    raise CliError(f"{exc} (with {', '.join(f'--set {k}={v}' for k, v in combo)})" if combo else str(exc)) from None
     out = Path(args.out or os.path.join("out", f"sweep-{plan.name}"))
     todo = pending_runs(plan, out, retry_errors=args.retry_errors) if out.is_dir() else list(plan.runs)
     n_done = len(plan.runs) - len(todo)

@@ -270,7 +270,7 @@ class SweepPlan:
     runs: list = field(default_factory=list)
 
     def describe(self) -> str:
-        parts = [f"{len(s.values)} values of {s.key}" for s in self.sets]
+        parts = [f"{len(s.values)} value{'s' if len(s.values) != 1 else ''} of {s.key}" for s in self.sets]
         parts.append(f"{len(self.seeds)} seed{'s' if len(self.seeds) != 1 else ''}")
         return " x ".join(parts)
 

@@ -108,6 +108,7 @@ def test_bad_set_arguments_exit_2_with_one_line(capsys, tmp_path):
         (["--set", "seed=1,2"], "error: --set seed: the seeds are set with --seeds"),
         (["--seeds", "0"], "error: --seeds: must be >= 1"),
         (["--backend", "warp"], "error: --backend: unknown backend 'warp'"),
+        (["--backend", "jsbsim", "--set", "backend.fdm_hz=100", "--set", "backend.aircraft=nosuch"], f"error: {path}: backend.aircraft:"),  # the backend's own checks
     ]
     for extra, start in cases:
         code, out, err = run_cli(capsys, "sweep", path, "--out", tmp_path / "o", *extra)
@@ -121,7 +122,7 @@ def test_dry_run_and_flow_lists_in_values(capsys, tmp_path):
     code, out, err = run_cli(capsys, "sweep", path, "--set", "agents[1].offset=[-15,-15,0],[-20,-20,0]",
                              "--set", "limits.follower={alpha: 0.5, v: [14, 26]}", "--seeds", "3", "--dry-run", "--out", tmp_path / "o")
     assert code == 0, err
-    assert "6 runs (2 values of agents[1].offset x 1 values of limits.follower x 3 seeds)" in out
+    assert "6 runs (2 values of agents[1].offset x 1 value of limits.follower x 3 seeds)" in out
     assert not (tmp_path / "o").exists()
 
 
