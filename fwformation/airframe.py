@@ -141,7 +141,8 @@ def load_fdm(af: Airframe, dt_s: float):
     fdm.set_debug_level(0)
     fdm.set_aircraft_path(str(af.aircraft_dir))
     fdm.set_engine_path(str(af.engine_dir))
-    fdm.set_systems_path(str(af.systems_dir))
+    if not af.data.get("stock"):  # stock airframes find their Systems/ where JSBSim looks by default
+        fdm.set_systems_path(str(af.systems_dir))
     if not fdm.load_model(af.model):
         raise AirframeError(f"JSBSim could not load {af.model!r} from {af.aircraft_dir}")
     fdm.disable_output()
@@ -166,7 +167,7 @@ def prespin_propeller(fdm, throttle: float = 0.5, seconds: float = 5.0) -> float
         fdm.run()
     for p, v in zip(_INTEGRATORS, saved):
         fdm[p] = v
-    return fdm["propulsion/engine/propeller-rpm"]
+    return _opt(fdm, "propulsion/engine/propeller-rpm")
 
 
 def trim_level(fdm, airspeed_mps: float, altitude_m: float = 100.0, heading_deg: float = 0.0,
@@ -209,8 +210,14 @@ def trim_level(fdm, airspeed_mps: float, altitude_m: float = 100.0, heading_deg:
     return trim_point(fdm)
 
 
+def _opt(fdm, name: str) -> float:
+    """A property's value, or NaN when this airframe does not have it."""
+    node = fdm.get_property_manager().get_node(name, False)
+    return node.get_double_value() if node is not None else math.nan
+
+
 def trim_point(fdm) -> dict:
-    """The state and controls of a trimmed FDM, SI units."""
+    """The state and controls of a trimmed FDM, SI units (NaN where a property is missing)."""
     return {
         "airspeed_mps": fdm["velocities/vt-fps"] * FT,
         "altitude_m": fdm["position/h-sl-ft"] * FT,
@@ -218,13 +225,13 @@ def trim_point(fdm) -> dict:
         "theta_deg": fdm["attitude/theta-deg"],
         "phi_deg": fdm["attitude/phi-deg"],
         "beta_deg": fdm["aero/beta-deg"],
-        "elevator_rad": fdm["fcs/elevator-pos-rad"],
-        "aileron_rad": fdm["fcs/aileron-pos-rad"],
-        "rudder_rad": fdm["fcs/rudder-pos-rad"],
+        "elevator_rad": _opt(fdm, "fcs/elevator-pos-rad"),
+        "aileron_rad": _opt(fdm, "fcs/aileron-pos-rad"),
+        "rudder_rad": _opt(fdm, "fcs/rudder-pos-rad"),
         "pitch_trim_norm": fdm["fcs/pitch-trim-cmd-norm"],
         "roll_trim_norm": fdm["fcs/roll-trim-cmd-norm"],
         "yaw_trim_norm": fdm["fcs/yaw-trim-cmd-norm"],
         "throttle": fdm["fcs/throttle-cmd-norm"],
-        "prop_rpm": fdm["propulsion/engine/propeller-rpm"],
-        "thrust_N": fdm["propulsion/engine/thrust-lbs"] * LBF,
+        "prop_rpm": _opt(fdm, "propulsion/engine/propeller-rpm"),
+        "thrust_N": _opt(fdm, "propulsion/engine/thrust-lbs") * LBF,
     }

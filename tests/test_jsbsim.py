@@ -152,3 +152,19 @@ def test_both_backends_write_the_comparison(capsys, tmp_path):
     assert float(r["rms_ratio_jsbsim_over_kinematic"]) == pytest.approx(
         float(r["jsbsim.pos_err_rms_m"]) / float(r["kinematic.pos_err_rms_m"]), rel=1e-6)
     assert float(r["kinematic.pos_err_rms_m"]) == pytest.approx(s["backends"]["kinematic"]["followers"]["F1"]["pos_err_rms_m"], rel=1e-6)
+
+
+@pytest.mark.parametrize("name,speed", [("c172p", 50.0), ("J3Cub", 30.0)])
+def test_stock_airframes_fly_the_formation(tmp_path, name, speed):
+    """Stock JSBSim airframes by name, with our gains in aircraft/stock/: trimmed, flown, no fault."""
+    from fwformation.airframe import available_airframes
+
+    assert name in available_airframes()
+    text = (THREE.replace("aircraft: aerosonde", f"aircraft: {name}").replace("v: 24.0", f"v: {speed}")
+            .replace("v: [23.5, 24.5]", f"v: [{speed - 1}, {speed + 1}]").replace("v: [19, 29]", f"v: [{speed - 8}, {speed + 8}]")
+            .replace("omega: [-0.008, 0.0, 0.08]", "omega: [0.0, 0.0, 0.04]").replace("euler_deg: [0, 5.7106, 0]", "euler_deg: [0, 0, 0]")
+            .replace("position: [0, 0, -120]", "position: [0, 0, -300]").replace("duration: 20.0", "duration: 8.0"))
+    rec = simulate(load_scenario(write(tmp_path, text)), get_backend("jsbsim"))
+    assert rec.status == "ok", rec.message
+    assert np.nanmax(np.abs(rec.extras["airspeed_mps"] - speed)) < 8
+    assert rec.pos_err_m[-1].max() < rec.pos_err_m[0, 1:].max()  # closing in

@@ -1,0 +1,45 @@
+# Inner-loop data for JSBSim's stock Cessna 172P (the XML ships inside the jsbsim package:
+# jsbsim.get_default_root_dir()/aircraft/c172p). Our numbers, SI units, angles in rad.
+#   [JSB]  read off the stock c172p.xml (FCS ranges) or measured on it with JSBSim 1.3.3
+#   [POH]  typical published C172P figures (stall 24-26 m/s clean, Vne 82 m/s, Vno 65 m/s)
+#   [ours] a choice by us
+model: c172p
+stock: true
+engine_start: true           # piston engine: propulsion/set-running = -1 before the trim
+prespin_propeller: false     # the trimmer copes with the piston engine as it is
+mass_kg: 852.5               # [JSB] inertia/mass-slugs as loaded
+surfaces:                    # signs as the Aerosonde's (measured: +aileron p > 0, +elevator q < 0, +rudder r < 0)
+  elevator: {command_property: fcs/elevator-cmd-norm, trim_property: fcs/pitch-trim-cmd-norm, range_deg: [-28, 23]}   # [JSB]
+  aileron: {command_property: fcs/aileron-cmd-norm, trim_property: fcs/roll-trim-cmd-norm, range_deg: [-20, 15]}     # [JSB]
+  rudder: {command_property: fcs/rudder-cmd-norm, trim_property: fcs/yaw-trim-cmd-norm, range_deg: [-16, 16]}         # [JSB]
+throttle: {command_property: fcs/throttle-cmd-norm, range: [0.0, 1.0]}
+limits:
+  max_bank_rad: 0.524              # [ours] 30 deg
+  max_load_factor: 2.0             # [ours] normal category is 3.8 g; a formation stays gentle
+  alpha_max_rad: 0.22              # [ours] operating limit
+  alpha_stall_rad: 0.28            # [POH]/[JSB] about 16 deg clean
+  airspeed_envelope_mps: [35.0, 62.0]   # [ours] above stall with margin, below Vno
+  overspeed_mps: 80.0              # [POH] near Vne
+  max_climb_rate_mps: 3.5          # [POH] ~700 ft/min at sea level
+  max_descent_rate_mps: 3.0        # [ours] idle glide at cruise speed without gaining speed
+autopilot:                         # [ours] gains of fwformation/autopilot.py, see aerosonde.yaml for units
+  bank_kp: 1.5
+  p_max: 0.5
+  p_kp: 0.6
+  p_ki: 1.0
+  n_kp: 0.1
+  n_ki: 1.0
+  q_kd: 0.3
+  beta_kp: 1.0
+  r_kd: 1.0
+  acc_ki: 0.2
+  acc_i_max: 2.0
+  thr_kp: 0.2
+  thr_ki: 0.05
+  thr_climb_ff: 2.0
+  rate_p_kp: 0.6
+  rate_p_ki: 1.0
+  rate_q_kp: 1.0
+  rate_q_ki: 1.0
+  rate_r_kp: 1.0
+  rate_r_ki: 0.5
