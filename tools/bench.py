@@ -19,8 +19,11 @@ Sections
    trailing every front position and every third node of a column following
    two parents (weights 0.5); constant-twist reference omega = (-0.01, 0,
    0.05) rad/s, v = 20 m/s; 8 m spacing; fixed pseudo-random initial
-   errors. The whole
-   ``simulate`` call is timed (set-up included). Agent-steps = N x steps.
+   errors. Agent-steps/s is the loop's: the time between the first and the
+   last call of ``simulate``'s progress callback (every 100 steps), so the
+   one-off set-up (initial states, tables, recording arrays) is excluded; the
+   whole call (set-up included) and the set-up alone (a 1-step call) are
+   reported beside it. Each figure also from process CPU time.
 2. ``paper_10_table1`` (10 UAVs, 100 s at dt = 0.01): ``simulate`` only, no
    plots, no start-up; the numpy reference engine on the first 10 s, scaled
    by 10, as a ratio.
@@ -196,10 +199,29 @@ def _rss_bytes() -> int:
 
 
 # -------------------------------------------------------------- 1 kinematic
+class _Clock:
+    """A ``progress`` callback for ``simulate``: wall and CPU time at every call.
+
+    ``simulate`` calls it every 100 steps from inside its loop, so the time
+    between the first and the last call is the loop alone (set-up excluded)."""
+
+    def __init__(self):
+        self.marks = []  # (wall, cpu, steps done since the previous call)
+
+    def __call__(self, done):
+        self.marks.append((time.perf_counter(), time.process_time(), done))
+
+    def loop(self):
+        if len(self.marks) < 2:
+            return None
+        (w0, c0, _), (w1, c1, _) = self.marks[0], self.marks[-1]
+        return w1 - w0, c1 - c0, sum(m[2] for m in self.marks[1:])
+
+
 def bench_kinematic(sizes, steps_of, repeats):
-    """Whole ``simulate`` calls of K steps and of 1 step (the set-up: initial
-    states, controller tables, recording arrays); the loop's throughput is
-    ``N (K - 1) / (t_K - t_1)``."""
+    """``simulate`` calls of K steps, timed whole and, through the progress
+    callback, the loop alone; and 1-step calls (the set-up: initial states,
+    controller tables, recording arrays)."""
     from fwformation.backends.kinematic import KinematicBackend
     from fwformation.sim import simulate
 
@@ -211,15 +233,36 @@ def bench_kinematic(sizes, steps_of, repeats):
         warm = simulate(scn.with_duration(min(k, 5) * 0.01), KinematicBackend())
         if warm.status != "ok":
             raise RuntimeError(f"bench swarm {n}: {warm.status}: {warm.message}")
-        med, ts, cpu = median_time(lambda: simulate(scn, KinematicBackend()), repeats)
+        wholes, cpus, loops, loop_cpus = [], [], [], []
+        steps_timed = None
+        for _ in range(repeats):
+            clock = _Clock()
+            c0, t0 = time.process_time(), time.perf_counter()
+            rec = simulate(scn, KinematicBackend(), progress=clock)
+            wholes.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+            if rec.status != "ok":
+                raise RuntimeError(f"bench swarm {n}: {rec.status}: {rec.message}")
+            lp = clock.loop()
+            if lp is not None:
+                loops.append(lp[0])
+                loop_cpus.append(lp[1])
+                steps_timed = lp[2]
         setup, _, setup_cpu = median_time(lambda: simulate(one, KinematicBackend()), repeats)
-        loop = max(med - setup, 1e-9)
-        loop_cpu = max(cpu - setup_cpu, 1e-9)
-        rows.append({"n": n, "steps": k, "runs": repeats, "median_s": med, "times_s": ts, "setup_s": setup,
-                     "loop_s": loop, "agent_steps_per_s": n * (k - 1) / loop,
-                     "us_per_agent_step": loop / (n * (k - 1)) * 1e6,
+        med, cpu = statistics.median(wholes), statistics.median(cpus)
+        if steps_timed:  # the loop from inside
+            loop, loop_cpu, m = statistics.median(loops), statistics.median(loop_cpus), steps_timed
+            how = f"progress callback, {m} of {k} steps"
+        else:  # too few steps for two callbacks: whole minus set-up
+            loop, loop_cpu, m = max(med - setup, 1e-9), max(cpu - setup_cpu, 1e-9), k - 1
+            how = "whole call minus 1-step call"
+        rows.append({"n": n, "steps": k, "runs": repeats, "median_s": med, "times_s": wholes, "setup_s": setup,
+                     "loop_s": loop, "loop_steps": m, "loop_measured": how,
+                     "agent_steps_per_s": n * m / loop,
+                     "us_per_agent_step": loop / (n * m) * 1e6,
                      "agent_steps_per_s_whole_call": n * k / med,
-                     "cpu_s": cpu, "setup_cpu_s": setup_cpu, "agent_steps_per_cpu_s": n * (k - 1) / loop_cpu})
+                     "cpu_s": cpu, "setup_cpu_s": setup_cpu, "loop_cpu_s": loop_cpu,
+                     "agent_steps_per_cpu_s": n * m / loop_cpu})
     return rows
 
 
@@ -251,6 +294,11 @@ def bench_paper10(repeats, quick):
 
 # ----------------------------------------------------------------- 3 CLI
 def _cli_cmd():
+    """The installed console script beside this interpreter (not a version manager's shim,
+    which adds its own start-up), else the one on PATH, else ``python -m fwformation.cli``."""
+    here = Path(sys.executable).parent / "fwformation"
+    if here.is_file():
+        return [str(here)]
     exe = shutil.which("fwformation")
     if exe:
         return [exe]
@@ -460,7 +508,8 @@ def print_report(res: dict) -> None:
     print()
     if "kinematic" in res:
         print("1. Kinematic: simulate() + KinematicBackend, generated wedge/chain DAG, constant twist")
-        print("   loop = whole call - 1-step call (set-up); agent-steps/s = N (steps - 1) / loop")
+        print("   agent-steps/s: the loop alone (timed from simulate's progress callback, every 100 steps);")
+        print("   whole call: N x steps / the whole simulate() call, set-up (initial states etc.) included")
         print("   (CPU column: the same from process CPU time, i.e. without waiting for a core)")
         print(f"   {'N':>6} {'steps':>6} {'whole s':>9} {'set-up s':>9} {'agent-steps/s':>14} {'us/agent-step':>14}"
               f" {'whole call':>12} {'CPU':>12}")
@@ -486,7 +535,7 @@ def print_report(res: dict) -> None:
         print()
     if "cli" in res:
         c = res["cli"]
-        print(f"3. CLI start-up (subprocess wall time, median of {c['runs']})")
+        print(f"3. CLI start-up (subprocess wall time, median of {c['runs']}; {c['command'][-1]})")
         print(f"   python -c pass                     {c['python_startup_s']:7.3f} s")
         print(f"   fwformation --help                 {c['help_s']:7.3f} s   target <= {TARGET_HELP_S} s: "
               f"{'met' if c['help_s'] <= TARGET_HELP_S else 'MISSED'}")
@@ -532,7 +581,7 @@ def main(argv=None) -> int:
     res: dict = {"machine": machine(), "config": {"quick": quick, "repeats": R, "argv": sys.argv[1:]}}
     if "kinematic" not in args.skip:
         sizes = (10, 30) if quick else (10, 100, 1000)
-        steps_of = (lambda n: 20) if quick else (lambda n: {10: 2000, 100: 1000}.get(n, 300))
+        steps_of = (lambda n: 201) if quick else (lambda n: {10: 3000, 100: 1000}.get(n, 500))
         res["kinematic"] = bench_kinematic(sizes, steps_of, R)
     if "paper" not in args.skip:
         res["paper_10_table1"] = bench_paper10(R, quick)
