@@ -34,14 +34,13 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__ as version
 from .frames import R_to_euler, ned_to_geodetic
+from .report import write_text_atomic
 
 __all__ = ["DEFAULT_ORIGIN", "DEFAULT_REFERENCE_TIME", "parse_origin", "object_id", "acmi_text", "write_acmi"]
 
@@ -178,16 +177,6 @@ def write_acmi(rec, path, **options) -> Path:
     """Write :func:`acmi_text` of ``rec`` to ``path`` (atomically: complete or absent)."""
     path = Path(path)
     text = acmi_text(rec, **options)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent if str(path.parent) else ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_text_atomic(path, text)
     log.info("wrote %s (%d lines)", path, text.count("\n"))
     return path

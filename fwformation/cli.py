@@ -105,13 +105,6 @@ def _load(arg: str, duration=None, seed=None):
     return scn
 
 
-def _first_problem(scn, report):
-    for k, a in enumerate(report.agents):
-        if a.problems:
-            return f"{scn.source}: agents[{k}]: {a.id} is infeasible: {a.problems[0]}"
-    return None
-
-
 def cmd_check(args) -> int:
     import json
 
@@ -212,7 +205,8 @@ def cmd_run(args) -> int:
         _check_jsbsim_inputs(scn)
     origin = _acmi_options(args) if args.acmi else None
     rep = check_scenario(scn)
-    problem = _first_problem(scn, rep)
+    problem = rep.first_problem()
+    problem = f"{scn.source}: {problem}" if problem else None
     if problem and not args.allow_infeasible:
         raise CliError(f"{problem} (see `fwformation check`; --allow-infeasible runs it anyway)")
     out = _prepare_out(args.out or os.path.join("out", scn.name))

@@ -189,6 +189,13 @@ class CheckReport:
     def feasible(self) -> bool:
         return all(a.feasible for a in self.agents)
 
+    def first_problem(self) -> str | None:
+        """``agents[k]: ID is infeasible: ...`` for the first infeasible agent, or None."""
+        for k, a in enumerate(self.agents):
+            if a.problems:
+                return f"agents[{k}]: {a.id} is infeasible: {a.problems[0]}"
+        return None
+
     def to_dict(self) -> dict:
         return {
             "scenario": self.scenario,

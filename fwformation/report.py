@@ -24,11 +24,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CSV_HEADER", "write_csv", "follower_metrics", "write_json_atomic", "summary_entry", "write_comparison"]
+__all__ = ["CSV_HEADER", "write_csv", "follower_metrics", "write_text_atomic", "write_json_atomic", "summary_entry", "write_comparison"]
 
 CSV_HEADER = (
     "t,agent,x,y,z,roll,pitch,yaw,cmd_wx,cmd_wy,cmd_wz,cmd_v,pos_err_m,att_err_rad,"
@@ -186,11 +187,22 @@ def write_comparison(summary: dict, path) -> dict:
     return {"csv": path.name, "followers": headline}
 
 
-def write_json_atomic(obj, path) -> Path:
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a unique temporary file beside it: complete or absent."""
     path = Path(path)
-    tmp = _atomic_path(path)
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=False, allow_nan=False)
-        fh.write("\n")
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent if str(path.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     return path
+
+
+def write_json_atomic(obj, path) -> Path:
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")

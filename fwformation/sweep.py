@@ -44,7 +44,6 @@ import math
 import os
 import re
 import socket
-import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -54,6 +53,7 @@ from typing import Callable
 import yaml
 
 from . import __version__
+from .report import write_text_atomic
 from .scenario import ScenarioError, load_scenario, parse_scenario
 
 __all__ = [
@@ -356,11 +356,6 @@ def make_plan(scenario_path, set_args, seeds, *, duration=None, backend="kinemat
 
 
 # ------------------------------------------------------------- the work
-def _first_problem(scn, report):
-    for k, a in enumerate(report.agents):
-        if a.problems:
-            return f"agents[{k}]: {a.id} is infeasible: {a.problems[0]}"
-    return None
 
 
 def _base_result(task: dict) -> dict:
@@ -410,7 +405,7 @@ def run_one(task: dict) -> dict:
 
         scn = parse_scenario(task["data"], task["file"])
         rep = check_scenario(scn)
-        problem = _first_problem(scn, rep)
+        problem = rep.first_problem()
         if problem and not task.get("allow_infeasible"):
             res["status"], res["message"] = "infeasible", problem
             return res
@@ -450,18 +445,6 @@ def _lost_result(task: dict, exc: BaseException) -> dict:
 
 
 # ---------------------------------------------------------- result files
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def run_path(out: Path, h: str) -> Path:
@@ -479,11 +462,11 @@ def store_result(out: Path, res: dict) -> Path:
     if text is not None:
         p = acmi_path(out, res["hash"])
         p.parent.mkdir(parents=True, exist_ok=True)
-        _write_atomic(p, text)
+        write_text_atomic(p, text)
         res["acmi"] = str(p.relative_to(out))
     p = run_path(out, res["hash"])
     p.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(p, json.dumps(res, indent=1, allow_nan=False) + "\n")
+    write_text_atomic(p, json.dumps(res, indent=1, allow_nan=False) + "\n")
     return p
 
 
@@ -747,7 +730,7 @@ def write_outputs(plan: SweepPlan, out, *, plots: bool = True, extra: dict | Non
             m = res.get("followers", {}).get(f, {})
             row += [_cell(m.get(name)) for name in metric_names]
         w.writerow(row)
-    _write_atomic(out / "sweep.csv", buf.getvalue())
+    write_text_atomic(out / "sweep.csv", buf.getvalue())
 
     results = [res for _, res in rows]
     by_param = {}
@@ -777,7 +760,7 @@ def write_outputs(plan: SweepPlan, out, *, plots: bool = True, extra: dict | Non
         summary.update(extra)
     if plots and rows:
         summary["plots"] = _plot(plan, rows, out)
-    _write_atomic(out / "sweep.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    write_text_atomic(out / "sweep.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
 
 
