@@ -55,6 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lie import cross3
+
 __all__ = ["GRAVITY_MPS2", "Measurement", "SurfaceCommand", "PathAutopilot", "RateAutopilot", "make_autopilot"]
 
 GRAVITY_MPS2 = 9.80665
@@ -174,13 +176,13 @@ class PathAutopilot(_Base):
         fn_norm = np.linalg.norm(f_n, axis=-1)
         f_dir = f_n / np.maximum(fn_norm, 1e-9)[:, None]
         # signed angle about the velocity from the lift axis to f_n
-        d_bank = np.arctan2(np.sum(x * np.cross(lift, f_dir), axis=-1), np.sum(lift * f_dir, axis=-1))
+        d_bank = np.arctan2(np.sum(x * cross3(lift, f_dir), axis=-1), np.sum(lift * f_dir, axis=-1))
         d_bank = np.where(fn_norm > 1e-6, d_bank, 0.0)
         phi = np.arctan2(meas.R_body[:, 2, 1], meas.R_body[:, 2, 2])
         phi_cmd = np.clip(phi + d_bank, -self.max_bank, self.max_bank)
         p_cmd = np.clip(g["bank_kp"] * (phi_cmd - phi), -g["p_max"], g["p_max"])
         # the path frame's own rotation rate in the world, for the rate feed-forwards
-        w_path_world = np.cross(x, a_n) / np.maximum(V, 1.0)[:, None]
+        w_path_world = cross3(x, a_n) / np.maximum(V, 1.0)[:, None]
         p_ff = np.sum(w_path_world * meas.R_body[..., 0], axis=-1)
         q_ref = np.sum(w_path_world * meas.R_body[..., 1], axis=-1)
         r_ref = np.sum(w_path_world * meas.R_body[..., 2], axis=-1)

@@ -47,7 +47,7 @@ from ..airframe import FT, AirframeError, find_airframe, load_fdm, trim_level
 from ..autopilot import Measurement, make_autopilot
 from ..formation import ideal_formation
 from ..frames import R_to_euler, ecef_to_ned, euler_to_R, geodetic_to_ecef, ned_to_geodetic
-from ..lie import se3_exp, se3_from_rp
+from ..lie import cross3, se3_exp, se3_from_rp
 from ..sim import BackendState, SimulationFault
 
 __all__ = ["JSBSimBackend", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
@@ -106,14 +106,14 @@ def check_fdm_rate(scn) -> int:
 
 def _rotate_to(a, b, v):
     """Apply the minimal rotation taking unit vectors a to b to the vectors v (all (M, 3))."""
-    axis = np.cross(a, b)
+    axis = cross3(a, b)
     s = np.linalg.norm(axis, axis=-1)
     c = np.sum(a * b, axis=-1)
     k = axis / np.maximum(s, 1e-15)[:, None]
     ang = np.arctan2(s, c)
     cos, sin = np.cos(ang)[:, None], np.sin(ang)[:, None]
     kv = np.sum(k * v, axis=-1, keepdims=True)
-    out = v * cos + np.cross(k, v) * sin + k * kv * (1 - cos)
+    out = v * cos + cross3(k, v) * sin + k * kv * (1 - cos)
     return np.where((s > 1e-15)[:, None], out, v)
 
 
@@ -213,7 +213,7 @@ class JSBSimBackend:
         y0 = np.asarray(g0[self.flown, :3, 1], dtype=float)
         y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
         y /= np.linalg.norm(y, axis=-1, keepdims=True)
-        self.R_path = np.stack([x, y, np.cross(x, y)], axis=-1)
+        self.R_path = np.stack([x, y, cross3(x, y)], axis=-1)
         self.omega_x_applied = np.zeros(m)
         log.info("JSBSim backend: %d aircraft, %g Hz, %d FDM steps per control step, inner loop %s",
                  m, spec.fdm_hz, self.k, self.kind)
@@ -269,11 +269,12 @@ class JSBSimBackend:
             x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
             y = _rotate_to(x_old, x_new, self.R_path[..., 1])
             roll = cmd[:, 0] * h
-            z = np.cross(x_new, y)
+            z = cross3(x_new, y)
             y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
             y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
             y /= np.linalg.norm(y, axis=-1, keepdims=True)
-            self.R_path = np.stack([x_new, y, np.cross(x_new, y)], axis=-1)
+            R = self.R_path
+            R[..., 0], R[..., 1], R[..., 2] = x_new, y, cross3(x_new, y)
             self.v_prev = v
             self._check_faults()
         if self.virtual:
@@ -317,7 +318,7 @@ class JSBSimBackend:
         f = self.flown
         if self.kind == "path":
             g[f] = se3_from_rp(self.R_path, pos)
-            w_perp = np.cross(v, self.a_est) / np.maximum(speed, 1e-6)[:, None] ** 2
+            w_perp = cross3(v, self.a_est) / np.maximum(speed, 1e-6)[:, None] ** 2
             w_body = np.einsum("mji,mj->mi", self.R_path, w_perp)
             xi[f, 0] = commands[f, 0]
             xi[f, 1:3] = w_body[:, 1:]
