@@ -289,7 +289,8 @@ def _reference_stepper(engine: str):
     return lambda g, xi, dt: g @ se3_exp(dt * xi)
 
 
-def simulate(scenario, backend, progress: Callable[[int], None] | None = None, engine: str = "auto") -> Recording:
+def simulate(scenario, backend, progress: Callable[[int], None] | None = None, engine: str = "auto",
+             on_step: Callable | None = None) -> Recording:
     """Run a scenario on a backend.
 
     Parameters
@@ -298,6 +299,11 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
     backend : Backend
     progress : callable, optional
         Called with the number of steps done since the last call.
+    on_step : callable, optional
+        ``on_step(k, t, state, out)`` after step k is recorded and before the
+        backend advances: the state at ``t = k dt`` and the controller's
+        :class:`ControlOutput` (e.g. to stream the commands over MAVLink). A
+        :class:`SimulationFault` it raises ends the run like a backend's.
     engine : {"auto", "numba", "numpy"}
         Which implementation of the controller step to use (same results).
 
@@ -343,6 +349,8 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
                     extras[name] = np.full((K + 1, n), np.nan)
                 extras[name][k] = val
             rows = k + 1
+            if on_step is not None:
+                on_step(k, ts[k], state, out)
             if k == K:
                 break
             state = backend.step(out.cmd)
