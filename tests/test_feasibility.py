@@ -1,0 +1,370 @@
+"""Tests for fwformation.feasibility (paper Lemma 2, Theorem 1, Corollary 1, Theorem 2).
+
+The slot is checked through quantities the module does not compute the same
+way: ``Ad_{g_bar^-1} xi_L`` from ``lie.adjoint`` (the conjugation the paper
+starts from, eq. 21), ``np.cross`` for ``tau``, finite differences for the
+P-RTI rotation rate, and hand-worked numbers for the special cases.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from fwformation import feasibility as fz
+from fwformation import frames, lie
+
+FAST = settings(max_examples=150, deadline=None)
+
+omega_st = st.tuples(*(st.floats(-0.5, 0.5),) * 3).map(np.array)
+pbar_st = st.tuples(*(st.floats(-50.0, 50.0),) * 3).map(np.array)
+speed_st = st.floats(10.0, 30.0)
+roll_st = st.floats(-np.pi, np.pi)
+
+
+def tau_of(omega, v, p):
+    return np.cross(omega, p) + v
+
+
+def ad_inv_twist(R_bar, p_bar, omega, v):
+    """Ad_{g_bar^-1} xi_L via lie.adjoint (independent of the module's formula)."""
+    g_bar = lie.se3_from_rp(R_bar, p_bar)
+    return lie.adjoint(lie.se3_inv(g_bar)) @ np.concatenate([omega, v])
+
+
+# ------------------------------------------------------- Lemma 2 / Theorem 1
+@FAST
+@given(omega_st, speed_st, pbar_st, roll_st)
+def test_feasible_attitude_satisfies_lemma2_and_flies_forward(omega, v, p, phi_bar):
+    vL = np.array([v, 0.0, 0.0])
+    tau = tau_of(omega, vL, p)
+    assume(np.linalg.norm(tau) > 1e-3)
+    R_bar, (phi, theta, psi) = fz.feasible_attitude(omega, vL, p, phi_bar)
+    # a proper rotation built from the returned angles, with the requested free roll
+    np.testing.assert_allclose(R_bar.T @ R_bar, np.eye(3), atol=1e-14)
+    assert np.linalg.det(R_bar) == pytest.approx(1.0, abs=1e-13)
+    assert phi == pytest.approx(phi_bar, abs=0)
+    np.testing.assert_allclose(R_bar, frames.euler_to_R(phi, theta, psi), atol=0)
+    # Lemma 2: the residual vanishes
+    np.testing.assert_allclose(fz.nonholonomic_residual(omega, vL, p, R_bar), 0.0,
+                               atol=1e-12 * (1 + np.linalg.norm(tau)))
+    # positive airspeed: R_bar^T tau = (|tau|, 0, 0)
+    body = R_bar.T @ tau
+    assert body[0] == pytest.approx(np.linalg.norm(tau), rel=1e-12)
+    assert body[0] > 0
+    np.testing.assert_allclose(R_bar[:, 0], tau / np.linalg.norm(tau), atol=1e-12)
+    # the follower's required twist from the adjoint has v_y = v_z = 0
+    xi_F = ad_inv_twist(R_bar, p, omega, vL)
+    np.testing.assert_allclose(xi_F[4:], 0.0, atol=1e-11 * (1 + np.linalg.norm(tau)))
+    assert xi_F[3] == pytest.approx(np.linalg.norm(tau), rel=1e-12)
+    assert fz.required_airspeed(omega, vL, p) == pytest.approx(np.linalg.norm(tau), rel=1e-14)
+    # and slot_twist (no P-RTI term) is that same twist
+    np.testing.assert_allclose(fz.slot_twist(omega, vL, R_bar, p), xi_F, atol=1e-11)
+
+
+@FAST
+@given(omega_st, speed_st, pbar_st, roll_st)
+def test_paper_form_agrees_when_tau_x_positive(omega, v, p, phi_bar):
+    vL = np.array([v, 0.0, 0.0])
+    tau = tau_of(omega, vL, p)
+    assume(tau[0] > 1e-2)
+    R_a, _ = fz.feasible_attitude(omega, vL, p, phi_bar)
+    R_p, _ = fz.feasible_attitude(omega, vL, p, phi_bar, form="paper")
+    np.testing.assert_allclose(R_p, R_a, atol=1e-10)
+
+
+def test_theorem1_free_roll_keeps_feasibility():
+    omega, vL, p = np.array([0.05, -0.03, 0.1]), np.array([22.0, 0, 0]), np.array([-15.0, 30.0, 4.0])
+    tau = tau_of(omega, vL, p)
+    for phi_bar in np.linspace(-3.0, 3.0, 7):
+        R_bar, _ = fz.feasible_attitude(omega, vL, p, phi_bar)
+        np.testing.assert_allclose(R_bar.T @ tau, [np.linalg.norm(tau), 0, 0], atol=1e-12)
+
+
+def test_paper_form_flies_backwards_when_tau_x_negative():
+    """Eqs. (27)-(28) with plain arctan pick the branch with v_F^x = -|tau|.
+
+    Level right turn omega = (0, 0, 0.2) rad/s at v = 20 m/s (radius 100 m),
+    slot 150 m to the right (inside the turn, past the centre): by hand,
+    omega x p = (0, 0, 0.2) x (0, 150, 0) = (-30, 0, 0), tau = (-10, 0, 0);
+    with a little out-of-plane offset so all three components are non-zero.
+    """
+    omega, vL = np.array([0.0, 0.0, 0.2]), np.array([20.0, 0, 0])
+    np.testing.assert_allclose(fz.slot_velocity(omega, vL, [0.0, 150.0, 0.0]), [-10.0, 0.0, 0.0], atol=1e-13)
+    cases = [
+        (omega, np.array([0.0, 150.0, 0.0])),  # tau = (-10, 0, 0)
+        (omega + [0.01, -0.02, 0.0], np.array([0.0, 150.0, 0.0])),  # tau = (-10, 0, 1.5)
+        (omega + [0.01, -0.02, 0.0], np.array([10.0, 150.0, -8.0])),
+    ]
+    for om, p in cases:
+        tau = tau_of(om, vL, p)
+        assert tau[0] < 0
+        R_paper, _ = fz.feasible_attitude(om, vL, p, 0.3, form="paper")
+        body = R_paper.T @ tau
+        # still satisfies the nonholonomic constraint ...
+        np.testing.assert_allclose(body[1:], 0.0, atol=1e-12)
+        # ... but the slot flies backwards
+        assert body[0] == pytest.approx(-np.linalg.norm(tau), rel=1e-12)
+        # the corrected branch flies forwards at the same speed
+        R_fix, (_, _, psi) = fz.feasible_attitude(om, vL, p, 0.3)
+        assert (R_fix.T @ tau)[0] == pytest.approx(np.linalg.norm(tau), rel=1e-12)
+        assert abs(psi) > np.pi / 2  # the slot heads "backwards" relative to the parent
+
+
+def test_hovering_slot_raises():
+    # tau = (0, 0, 0.1) x (0, 200, 0) + (20, 0, 0) = (-20, 0, 0) + (20, 0, 0) = 0
+    omega, vL, p = np.array([0.0, 0.0, 0.1]), np.array([20.0, 0, 0]), np.array([0.0, 200.0, 0.0])
+    np.testing.assert_allclose(fz.slot_velocity(omega, vL, p), 0.0, atol=1e-13)
+    with pytest.raises(ValueError, match="does not move"):
+        fz.feasible_attitude(omega, vL, p)
+    with pytest.raises(ValueError):
+        fz.feasible_attitude(omega, vL, p, form="paper")
+    # a single hovering slot in a batch is enough
+    with pytest.raises(ValueError):
+        fz.feasible_attitude(np.stack([omega, omega]), vL, np.stack([p, p + [0, 10.0, 0]]))
+
+
+def test_bad_form_raises():
+    with pytest.raises(ValueError, match="form"):
+        fz.feasible_attitude([0, 0, 0.1], [20, 0, 0], [0, 10, 0], form="arctan")
+
+
+def test_feasible_attitude_batched():
+    rng = np.random.default_rng(2)
+    omega = rng.uniform(-0.2, 0.2, size=(4, 3, 3))
+    vL = np.zeros((4, 3, 3))
+    vL[..., 0] = rng.uniform(10, 30, size=(4, 3))
+    p = rng.uniform(-50, 50, size=(4, 3, 3))
+    phi = rng.uniform(-3, 3, size=(4, 3))
+    R, (a, b, c) = fz.feasible_attitude(omega, vL, p, phi)
+    assert R.shape == (4, 3, 3, 3) and a.shape == (4, 3)
+    for i in range(4):
+        for j in range(3):
+            Rij, _ = fz.feasible_attitude(omega[i, j], vL[i, j], p[i, j], phi[i, j])
+            np.testing.assert_allclose(R[i, j], Rij, atol=1e-15)
+    res = fz.nonholonomic_residual(omega, vL, p, R)
+    assert res.shape == (4, 3, 2)
+    np.testing.assert_allclose(res, 0.0, atol=1e-11)
+
+
+def test_eq32_comes_from_difference_not_sum():
+    """Proof of Theorem 1: (30) cos(phi) - (31) sin(phi) gives eq. (32) (up to sign), '+' does not.
+
+    (30) and (31) are the rows e2^T R^T tau and e3^T R^T tau; eq. (32) is
+    sin(psi) tau_x - cos(psi) tau_y = 0, free of theta and phi.
+    """
+    rng = np.random.default_rng(4)
+    plus_err = 0.0
+    for _ in range(20):
+        phi, theta, psi = rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)
+        tau = rng.normal(size=3)
+        R = frames.euler_to_R(phi, theta, psi)
+        eq30, eq31 = R[:, 1] @ tau, R[:, 2] @ tau
+        eq32 = np.sin(psi) * tau[0] - np.cos(psi) * tau[1]
+        assert eq30 * np.cos(phi) - eq31 * np.sin(phi) == pytest.approx(-eq32, abs=1e-12)
+        plus_err = max(plus_err, abs(eq30 * np.cos(phi) + eq31 * np.sin(phi) + eq32))
+    assert plus_err > 0.1
+
+
+# ---------------------------------------------------------------- Corollary 1
+def test_identity_slot_along_rotation_axis_exact_vs_paper():
+    # p_bar parallel to omega with omega_x != 0: omega x p = 0, so R_bar = I is feasible
+    omega = np.array([0.1, 0.2, 0.3])
+    p = 40.0 * omega
+    vL = np.array([20.0, 0, 0])
+    assert bool(fz.identity_feasible(omega, p)) is True
+    assert bool(fz.identity_feasible(omega, p, v_L=vL)) is True
+    assert bool(fz.identity_feasible(omega, p, rule="paper")) is False  # only sufficient
+    # and it really is feasible: Lemma 2 residual of R_bar = I is zero
+    np.testing.assert_allclose(fz.nonholonomic_residual(omega, vL, p, np.eye(3)), 0.0, atol=1e-14)
+    xi_F = ad_inv_twist(np.eye(3), p, omega, vL)
+    np.testing.assert_allclose(xi_F[4:], 0.0, atol=1e-14)
+
+
+def test_identity_not_feasible_generic_and_backwards():
+    omega, p = np.array([0.05, 0.0, 0.1]), np.array([0.0, 30.0, 5.0])
+    assert not fz.identity_feasible(omega, p)
+    assert not fz.identity_feasible(omega, p, rule="paper")
+    assert np.linalg.norm(fz.nonholonomic_residual(omega, [20.0, 0, 0], p, np.eye(3))) > 1.0
+    # paper rule (omega_x = p_x = 0) holds, but the slot flies backwards (tau_x = -10):
+    omega, p, vL = np.array([0.0, 0.0, 0.2]), np.array([0.0, 150.0, 0.0]), np.array([20.0, 0, 0])
+    assert fz.identity_feasible(omega, p, rule="paper")
+    assert fz.identity_feasible(omega, p)  # the constraint alone
+    assert not fz.identity_feasible(omega, p, v_L=vL)  # but not forward flight
+
+
+def test_identity_feasible_bad_rule():
+    with pytest.raises(ValueError, match="rule"):
+        fz.identity_feasible([0, 0, 0.1], [1, 2, 3], rule="approx")
+
+
+@FAST
+@given(omega_st, pbar_st, st.sampled_from(["still", "planar", "axis", "random"]), speed_st)
+def test_identity_paper_rule_implies_exact_rule(omega, p, case, v):
+    if case == "still":
+        omega = np.zeros(3)
+    elif case == "planar":  # omega_x = p_x = 0 exactly
+        omega, p = omega * [0, 1, 1], p * [0, 1, 1]
+    elif case == "axis":  # p along omega: feasible, but the paper's rule needs omega_x = 0
+        p = omega * 37.0
+    paper = bool(fz.identity_feasible(omega, p, rule="paper"))
+    exact = bool(fz.identity_feasible(omega, p))
+    if case in ("still", "planar"):
+        assert paper
+    if paper and (np.all(omega == 0) or (omega[0] == 0 and p[0] == 0)):
+        assert exact  # the paper's condition is sufficient ...
+    if case == "axis":
+        assert exact  # ... but not necessary
+    # exact rule <=> R_bar = I gives v_y = v_z = 0 in Ad_{g_bar^-1} xi_L (lie.adjoint)
+    vL = np.array([v, 0.0, 0.0])
+    lateral = np.max(np.abs(ad_inv_twist(np.eye(3), p, omega, vL)[4:]))
+    if exact:
+        assert lateral <= 1e-9 + 1e-12
+    else:
+        assert lateral > 1e-9 - 1e-12
+
+
+def test_identity_feasible_batched():
+    omega = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0], [0.05, 0.0, 0.1]])
+    p = np.array([[1.0, 2.0, 3.0], [5.0, 5.0, 5.0], [0.0, 30.0, 5.0]])
+    np.testing.assert_array_equal(fz.identity_feasible(omega, p), [True, True, False])
+    np.testing.assert_array_equal(fz.identity_feasible(omega, p, rule="paper"), [False, True, False])
+
+
+# ---------------------------------------------------------------- Theorem 2
+def test_max_separation_closed_form():
+    # min(35 - 25, 15 - 10) / 0.25 = 5 / 0.25 = 20
+    assert fz.max_separation(0.25, (15.0, 25.0), (10.0, 35.0)) == pytest.approx(20.0)
+    # min(28 - 25, 15 - 10) / 0.2 = 3 / 0.2 = 15
+    assert fz.max_separation(0.2, (15.0, 25.0), (10.0, 28.0)) == pytest.approx(15.0)
+    assert fz.max_separation(0.0, (15.0, 25.0), (10.0, 28.0)) == float("inf")
+
+
+@pytest.mark.parametrize(
+    "alpha, beta_L, beta_F",
+    [
+        (0.2, (15.0, 25.0), (16.0, 30.0)),  # follower's low bound above the leader's
+        (0.2, (15.0, 25.0), (10.0, 24.0)),  # follower's high bound below the leader's
+        (0.2, (25.0, 15.0), (10.0, 30.0)),  # leader bounds reversed
+        (0.2, (15.0, 25.0), (0.0, 30.0)),  # zero lower bound
+        (0.2, (15.0, 25.0), (15.0, 30.0)),  # equal, not strict
+        (-0.1, (15.0, 25.0), (10.0, 30.0)),  # negative angular bound
+    ],
+)
+def test_max_separation_rejects_bad_bounds(alpha, beta_L, beta_F):
+    with pytest.raises(ValueError):
+        fz.max_separation(alpha, beta_L, beta_F)
+
+
+BOUNDS = [
+    (0.2, (15.0, 25.0), (10.0, 28.0)),  # c2 = 15, set by the upper bounds
+    (0.2, (15.0, 25.0), (12.0, 35.0)),  # c2 = 15, set by the lower bounds
+    (0.35, (18.0, 22.0), (12.0, 26.0)),  # c2 = 4 / 0.35, both tight
+]
+
+
+@pytest.mark.parametrize("alpha, beta_L, beta_F", BOUNDS)
+@settings(max_examples=100, deadline=None)
+@given(
+    axis=st.tuples(*(st.floats(-1, 1),) * 3).map(np.array).filter(lambda a: np.linalg.norm(a) > 1e-3),
+    wfrac=st.floats(0.0, 1.0),
+    pdir=st.tuples(*(st.floats(-1, 1),) * 3).map(np.array).filter(lambda a: np.linalg.norm(a) > 1e-3),
+    pfrac=st.floats(0.0, 1.0),
+    vfrac=st.floats(0.0, 1.0),
+)
+def test_theorem2_airspeed_within_follower_bounds(alpha, beta_L, beta_F, axis, wfrac, pdir, pfrac, vfrac):
+    c2 = fz.max_separation(alpha, beta_L, beta_F)
+    omega = axis / np.linalg.norm(axis) * alpha * wfrac
+    p = pdir / np.linalg.norm(pdir) * c2 * pfrac
+    vL = np.array([beta_L[0] + vfrac * (beta_L[1] - beta_L[0]), 0.0, 0.0])
+    speed = fz.required_airspeed(omega, vL, p)
+    assert speed == pytest.approx(np.linalg.norm(np.cross(omega, p) + vL), rel=1e-14)
+    assert beta_F[0] - 1e-9 <= speed <= beta_F[1] + 1e-9
+    # Theorem 2 part 1 (RTI slot): |omega_F| = |omega_L|
+    R_bar, _ = fz.feasible_attitude(omega, vL, p)
+    xi_F = fz.slot_twist(omega, vL, R_bar, p)
+    assert np.linalg.norm(xi_F[:3]) == pytest.approx(np.linalg.norm(omega), rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(xi_F, ad_inv_twist(R_bar, p, omega, vL), atol=1e-11)
+
+
+@pytest.mark.parametrize("alpha, beta_L, beta_F", BOUNDS)
+def test_theorem2_bound_is_tight(alpha, beta_L, beta_F):
+    """At |p_bar| = c2 with the worst alignment the speed hits a bound; 0.1 % further it leaves the range."""
+    c2 = fz.max_separation(alpha, beta_L, beta_F)
+    omega = np.array([0.0, 0.0, alpha])
+    upper_tight = np.isclose(c2, (beta_F[1] - beta_L[1]) / alpha)
+    lower_tight = np.isclose(c2, (beta_L[0] - beta_F[0]) / alpha)
+    assert upper_tight or lower_tight
+    # (0, 0, a) x (0, -r, 0) = (a r, 0, 0): a slot on the outside of the turn
+    if upper_tight:
+        vL = np.array([beta_L[1], 0.0, 0.0])
+        at = fz.required_airspeed(omega, vL, [0.0, -c2, 0.0])
+        out = fz.required_airspeed(omega, vL, [0.0, -c2 * 1.001, 0.0])
+        assert at == pytest.approx(beta_F[1], abs=1e-12)
+        assert out > beta_F[1] + 1e-4
+    if lower_tight:
+        vL = np.array([beta_L[0], 0.0, 0.0])
+        at = fz.required_airspeed(omega, vL, [0.0, c2, 0.0])
+        out = fz.required_airspeed(omega, vL, [0.0, c2 * 1.001, 0.0])
+        assert at == pytest.approx(beta_F[0], abs=1e-12)
+        assert out < beta_F[0] - 1e-4
+
+
+def test_theorem2_straight_flight_any_distance():
+    # omega_L = 0: v_F^x = v_L^x whatever the slot (the c1 case)
+    for p in ([1e4, -3e3, 500.0], [0.0, 0.0, 0.0], [-7.0, 2.0, 1.0]):
+        assert fz.required_airspeed([0, 0, 0], [21.0, 0, 0], p) == pytest.approx(21.0, rel=1e-15)
+
+
+# ------------------------------------------------------------------- P-RTI
+def test_prti_slot_turns_faster_than_parent():
+    """Theorem 2 part 1 fails for a P-RTI slot (time-varying parent twist).
+
+    Parent: omega_L(t) = (0, 0, alpha cos t), |omega_L| <= alpha = 0.2 rad/s,
+    v_L = 20 m/s; slot p_bar = (40, 0, 0) ahead of the parent. Then
+    tau = (20, 40 alpha cos t, 0), psi_bar(t) = atan(0.4 cos t), and at
+    t = pi/2 (omega_L = 0) the slot yaws at |d psi_bar/dt| = 0.4 rad/s = 2 alpha.
+    The follower's true rate is R_bar^T omega_L + (R_bar^T dR_bar/dt)^vee.
+    """
+    alpha, v, p = 0.2, 20.0, np.array([40.0, 0.0, 0.0])
+    vL = np.array([v, 0.0, 0.0])
+
+    def omega_L(t):
+        return np.array([0.0, 0.0, alpha * np.cos(t)])
+
+    def R_bar(t):
+        return fz.feasible_attitude(omega_L(t), vL, p, 0.0)[0]
+
+    h = 1e-5
+    worst = 0.0
+    for t in np.linspace(0.0, np.pi, 41):
+        assert np.linalg.norm(omega_L(t)) <= alpha + 1e-15
+        R = R_bar(t)
+        RtdR = R.T @ (R_bar(t + h) - R_bar(t - h)) / (2 * h)
+        np.testing.assert_allclose(RtdR + RtdR.T, 0.0, atol=1e-8)  # skew, as it must be
+        xi_bar = np.concatenate([lie.vee(RtdR), np.zeros(3)])
+        # without xi_bar: Theorem 2 part 1 holds by construction
+        xi_rti = fz.slot_twist(omega_L(t), vL, R, p)
+        assert np.linalg.norm(xi_rti[:3]) == pytest.approx(np.linalg.norm(omega_L(t)), abs=1e-15)
+        # with it: the real requirement
+        xi_true = fz.slot_twist(omega_L(t), vL, R, p, xi_bar=xi_bar)
+        np.testing.assert_allclose(xi_true[:3], R.T @ omega_L(t) + lie.vee(RtdR), atol=1e-12)
+        worst = max(worst, np.linalg.norm(xi_true[:3]))
+    # by hand at t = pi/2: d/dt atan(0.4 cos t) = -0.4 sin t / (1 + 0.16 cos^2 t) = -0.4
+    R = R_bar(np.pi / 2)
+    rate = lie.vee(R.T @ (R_bar(np.pi / 2 + h) - R_bar(np.pi / 2 - h)) / (2 * h))
+    np.testing.assert_allclose(rate, [0.0, 0.0, -0.4], atol=1e-8)
+    assert worst > alpha * 1.9  # |omega_F| exceeds alpha_L = alpha_F
+
+
+def test_slot_twist_shapes_and_errors():
+    R = np.eye(3)
+    assert fz.slot_twist([0, 0, 0.1], [20, 0, 0], R, [0, 10, 0]).shape == (6,)
+    with pytest.raises(ValueError, match=r"\(5,\)"):
+        fz.slot_twist([0, 0, 0.1], [20, 0, 0], R, [0, 10, 0], xi_bar=np.zeros(5))
+    with pytest.raises(ValueError, match=r"\(4, 4\)"):
+        fz.nonholonomic_residual([0, 0, 0.1], [20, 0, 0], [0, 10, 0], np.eye(4))
+    with pytest.raises(ValueError, match=r"\(2,\)"):
+        fz.slot_velocity([0, 0.1], [20, 0, 0], [0, 10, 0])
