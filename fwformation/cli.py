@@ -37,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="fly a scenario and write CSV, summary.json and plots")
     r.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one (e.g. paper_5_helix)")
-    r.add_argument("--backend", default="kinematic", help="kinematic (default), jsbsim (6-DOF), or both (side by side, with comparison.csv)")
+    r.add_argument("--backend", default="kinematic", help="kinematic (default), jsbsim (6-DOF), both (side by side, with comparison.csv), "
+                   "or mavlink (external vehicles over --mavlink links, in real time)")
     r.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
     r.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     r.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
@@ -48,6 +49,24 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--acmi-origin", metavar="LAT,LON,ALT", help="where the NED origin is for --acmi: degrees, degrees, metres MSL "
                    "(default 47.397742,8.545594,488: PX4's SITL home; write --acmi-origin=-35.36,... for a southern latitude)")
     r.add_argument("--acmi-rate", type=float, default=10.0, metavar="HZ", help="frames per second in the ACMI file (default 10)")
+    m = r.add_argument_group("MAVLink (fwformation/mavlink_out.py; loopback defaults, nothing broadcast)")
+    m.add_argument("--mavlink", action="append", nargs="?", const="default", metavar="URL",
+                   help="stream each agent's setpoints to a vehicle: one udpin:/udpout:/tcp:HOST:PORT per agent in agent order "
+                   "(repeat), or one URL with --mavlink-stride; bare --mavlink: the profile's SITL ports (px4 udpin:127.0.0.1:14540+i, "
+                   "ardupilot udpin:127.0.0.1:14550+10i). With --backend mavlink: the vehicles' links")
+    m.add_argument("--mavlink-stride", type=int, metavar="K", help="vehicle i uses the --mavlink URL's port + K*i")
+    m.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="px4: SET_ATTITUDE_TARGET body rates + thrust (mask 0x80); ardupilot: attitude q (mask 0x47) + DO_CHANGE_SPEED")
+    m.add_argument("--mavlink-rate", type=float, default=50.0, metavar="HZ", help="setpoints per second per vehicle (default 50, at most 1/dt)")
+    m.add_argument("--mavlink-sysid", metavar="IDS", help="system ids: one per vehicle (2,3,4) or the first (2 -> 2,3,4); "
+                   "default: adopted from each link's autopilot HEARTBEAT, else 1+i")
+    m.add_argument("--mavlink-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to wait for the vehicles' HEARTBEAT and telemetry before giving up (default 10; 3 at most for adopting ids)")
+    m.add_argument("--mavlink-position", choices=("local", "global"), default="local",
+                   help="--backend mavlink: positions from LOCAL_POSITION_NED (about the shared origin) or GLOBAL_POSITION_INT (default local)")
+    m.add_argument("--mavlink-takeover", action="store_true",
+                   help="after 1 s of setpoints switch each autopilot to OFFBOARD (px4) / GUIDED (ardupilot), arming only if disarmed")
+    m.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock (implied by --backend mavlink)")
 
     c = sub.add_parser("check", help="feasibility of every slot: Theorem 1/Corollary 1 and Theorem 2, exact speeds and rates")
     c.add_argument("scenario", help="a scenario YAML file, or the name of a bundled one")
@@ -55,6 +74,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     c.add_argument("--backend", default="kinematic", choices=("kinematic", "jsbsim"),
                    help="jsbsim: also check the reference against each airframe's envelope (speed, load factor, bank, climb)")
+
+    from .vehicle import add_parser as _vehicle_parser  # light: its heavy imports are inside cmd_vehicle
+
+    _vehicle_parser(sub)
 
     w = sub.add_parser(
         "sweep",
@@ -209,19 +232,25 @@ def cmd_run(args) -> int:
     problem = f"{scn.source}: {problem}" if problem else None
     if problem and not args.allow_infeasible:
         raise CliError(f"{problem} (see `fwformation check`; --allow-infeasible runs it anyway)")
+    mav = _mavlink_session(args, scn, names)
     out = _prepare_out(args.out or os.path.join("out", scn.name))
     summary = {"scenario": scn.name, "source": str(scn.source), "duration_s": scn.duration_s, "dt_s": scn.dt_s,
                "seed": scn.seed, "feasible": rep.feasible, "backends": {}}
     recs = {}
     code = EXIT_OK
     for name in names:
-        backend = get_backend(name)
+        backend = get_backend(name, **mav.backend_options) if name == "mavlink" else get_backend(name)
+        if mav is not None:
+            _mavlink_connect(mav, backend, scn)
         bar = _progress_bar(scn.n_steps, args.progress)
         try:
-            rec = simulate(scn, backend, progress=bar.update if bar else None)
+            rec = simulate(scn, backend, progress=bar.update if bar else None,
+                           on_step=mav.on_step if mav is not None and name != "mavlink" else None)
         finally:
             if bar:
                 bar.close()
+            if mav is not None:
+                summary["mavlink"] = mav.finish(out)
         csv_path = write_csv(rec, out / f"{name}.csv")
         summary["backends"][name] = summary_entry(rec, csv_path.name)
         recs[name] = rec
@@ -261,10 +290,42 @@ def cmd_run(args) -> int:
                 print(f"  {aid:<8}{'-':>11}{'-':>11}{'-':>15}{'-':>9}{'-':>7}")
                 continue
             print(f"  {aid:<8}{f['pos_err_rms_m']:>11.4g}{f['pos_err_final_m']:>11.3g}{f['att_err_final_deg']:>15.3g}{t1:>9}{f['saturated_frac']:>7.3f}")
+    if "comparison" in summary:
+        rows = summary["comparison"]["followers"]
+        ratios = [r["rms_ratio_jsbsim_over_kinematic"] for r in rows.values() if r["rms_ratio_jsbsim_over_kinematic"] is not None]
+        six = [r["jsbsim_pos_err_rms_2nd_half_m"] for r in rows.values() if r["jsbsim_pos_err_rms_2nd_half_m"] is not None]
+        kin = [r["kinematic_pos_err_rms_2nd_half_m"] for r in rows.values() if r["kinematic_pos_err_rms_2nd_half_m"] is not None]
+        if ratios and six and kin:
+            print(f"6-DOF vs kinematic: worst follower RMS over the second half {max(six):.3g} m vs {max(kin):.3g} m; "
+                  f"whole-run RMS ratio {min(ratios):.2f}..{max(ratios):.2f} (comparison.csv)")
     print(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})")
     if args.acmi:
         print(f"acmi: {summary['acmi']} (Tacview ACMI 2.2, NED origin at {origin[0]:g}, {origin[1]:g}, {origin[2]:g} m)")
     return code
+
+
+def _mavlink_session(args, scn, names):
+    """The MAVLink links of `run` (validated and opened), or None; input problems exit 2."""
+    from .mavlink_out import MavlinkError, setup
+
+    try:
+        return setup(args, scn, names)
+    except MavlinkError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _mavlink_connect(mav, backend, scn):
+    """Wait (bounded) for the peers: system ids on output links, the vehicles themselves for --backend mavlink."""
+    from .mavlink_out import MavlinkError
+
+    try:
+        if hasattr(backend, "connect"):
+            backend.connect(scn)
+        else:
+            mav.prepare()
+    except MavlinkError as exc:
+        mav.close()
+        raise CliError(str(exc)) from None
 
 
 def _acmi_options(args):
@@ -286,7 +347,7 @@ def cmd_sweep(args) -> int:
     import time
     from pathlib import Path
 
-    from .backends import BACKENDS
+    from .backends import SIM_BACKENDS as BACKENDS
     from .scenario import ScenarioError, resolve_scenario_path
     from .sweep import SweepError, make_plan, pending_runs, quantile_text, run_tasks, write_outputs
 
@@ -389,6 +450,10 @@ def main(argv=None) -> int:
             return cmd_check(args)
         if args.command == "sweep":
             return cmd_sweep(args)
+        if args.command == "vehicle":
+            from .vehicle import cmd_vehicle
+
+            return cmd_vehicle(args)
         return cmd_run(args)
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)

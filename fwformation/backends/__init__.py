@@ -8,10 +8,12 @@ looked up by name with :func:`get_backend`, importing heavy dependencies
 
 from __future__ import annotations
 
-__all__ = ["BACKENDS", "get_backend"]
+__all__ = ["BACKENDS", "SIM_BACKENDS", "get_backend"]
 
-#: the backend names the CLI accepts, in the order `--backend both` runs them
-BACKENDS = ("kinematic", "jsbsim")
+#: the backend names `fwformation run` accepts (`--backend both` is kinematic then jsbsim)
+BACKENDS = ("kinematic", "jsbsim", "mavlink")
+#: the self-contained ones (no external vehicles, no wall clock): what `sweep` can run
+SIM_BACKENDS = ("kinematic", "jsbsim")
 
 
 def get_backend(name: str, **options):
@@ -24,4 +26,8 @@ def get_backend(name: str, **options):
         from .jsbsim import JSBSimBackend
 
         return JSBSimBackend(**options)
+    if name == "mavlink":
+        from .mavlink import MavlinkBackend
+
+        return MavlinkBackend(**options)
     raise ValueError(f"unknown backend {name!r} (available: {', '.join(BACKENDS)})")

@@ -1,0 +1,260 @@
+"""``--backend mavlink``: the formation closed over MAVLink, with vehicles this process does not simulate.
+
+Each agent is a vehicle on its own link (``--mavlink``, see
+:mod:`fwformation.mavlink_out`): an autopilot SITL, or ``fwformation
+vehicle``. The loop runs on the wall clock. Per control step ``t_k = k dt``:
+the commands the controller computed from the state at ``t_k`` go out at once
+as the profile's setpoints (at ``--mavlink-rate``), the backend sleeps until
+``t_{k+1}``, drains every link and builds the state from the newest telemetry.
+
+State from telemetry
+    Position and velocity: LOCAL_POSITION_NED (``--mavlink-position local``,
+    the default: each vehicle's local frame is taken to be the shared NED
+    frame -- true for ``fwformation vehicle``, whose origin is ``--origin``)
+    or GLOBAL_POSITION_INT (``global``: latitude, longitude and altitude
+    through WGS-84 ECEF to the shared NED frame about the 6-DOF backend's
+    origin, :mod:`fwformation.frames`; use it for PX4 SITL instances, whose
+    local origins differ). A position is extrapolated with its velocity by its
+    age on arrival here, at most 0.2 s. Attitude: ATTITUDE_QUATERNION. Airspeed:
+    VFR_HUD (else the ground speed).
+
+The controlled frame
+    As on the 6-DOF backend's ``path`` inner loop: the flight-path frame, x
+    along the velocity, y the previous y turned by the minimal rotation onto
+    the new velocity and rolled by the commanded ``omega_x`` (at the start:
+    the body y made normal to the velocity). Parents pass on their commands
+    (``parent_twist: commanded``).
+
+Anchor
+    The vehicles are wherever they are when the run starts. The controller is
+    roto-translation invariant, so the backend moves the vehicles' frame once,
+    at t = 0, by a translation and a rotation about the vertical that puts the
+    root's position and course on the scenario's initial root configuration;
+    every position in the CSV is in that scenario frame (``summary.json``,
+    ``mavlink.anchor``, has the offset and the rotation). Commands are body
+    twists and need no transformation.
+
+Lost vehicles (the policy)
+    A vehicle whose HEARTBEAT stops for 3 s (or whose position telemetry does)
+    is **lost**, and the run ends as a fault naming it (``status: fault``,
+    exit 3, every row up to then in the CSV; the stale vehicle is held at its
+    last extrapolated state meanwhile). Its children are not re-parented:
+    a formation whose DAG lost a node is a different formation, so the run
+    stops instead of flying one nobody asked for. The other vehicles stop
+    receiving setpoints: ``fwformation vehicle`` then holds wings level at
+    its last speed after 0.5 s; PX4 and ArduPilot apply their own offboard-loss
+    failsafes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from ..frames import R_to_euler, ecef_to_ned, euler_to_R, geodetic_to_ecef
+from ..lie import se3_from_rp
+from ..mavlink_out import MavlinkError, quat_to_R
+from ..sim import BackendState, SimulationFault
+from .jsbsim import ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, _rotate_to
+
+__all__ = ["MavlinkBackend", "LOST_AFTER_S"]
+
+log = logging.getLogger(__name__)
+
+LOST_AFTER_S = 3.0
+MAX_EXTRAPOLATION_S = 0.2
+EXTRA_COLUMNS = ("body_roll", "body_pitch", "body_yaw", "airspeed_mps", "telemetry_age_s")
+
+
+class MavlinkBackend:
+    """External vehicles over MAVLink (see the module docstring)."""
+
+    name = "mavlink"
+
+    def __init__(self, streamer, timeout_s: float = 10.0, position: str = "local",
+                 origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M), lost_after_s: float = LOST_AFTER_S):
+        if position not in ("local", "global"):
+            raise ValueError(f"position must be local or global, got {position!r}")
+        self.streamer = streamer
+        self.links = streamer.links
+        self.timeout_s = float(timeout_s)
+        self.position = position
+        self.lat0, self.lon0, self.alt0 = math.radians(origin[0]), math.radians(origin[1]), float(origin[2])
+        self.lost_after_s = float(lost_after_s)
+        self.connected = False
+        self._pos_type = "LOCAL_POSITION_NED" if position == "local" else "GLOBAL_POSITION_INT"
+
+    # ------------------------------------------------------------ connecting
+    def _missing(self, ln) -> list:
+        miss = []
+        if ln.peer_heartbeat is None:
+            miss.append("HEARTBEAT")
+        for m in (self._pos_type, "ATTITUDE_QUATERNION"):
+            if m not in ln.latest:
+                miss.append(m)
+        return miss
+
+    def connect(self, scn) -> None:
+        """Wait (at most ``timeout_s``) for every vehicle's HEARTBEAT, position and attitude; MavlinkError if not."""
+        self._warm_up(scn)
+        deadline = time.monotonic() + self.timeout_s
+        next_hb = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_hb:  # a listening vehicle learns our address from these
+                for ln in self.links:
+                    ln.heartbeat()
+                next_hb = now + 0.5
+            self.streamer.poll()
+            todo = [(ln, self._missing(ln)) for ln in self.links]
+            todo = [(ln, m) for ln, m in todo if m]
+            if not todo:
+                break
+            if now >= deadline:
+                ln, miss = todo[0]
+                more = f" (and {len(todo) - 1} more vehicle{'s' if len(todo) > 2 else ''})" if len(todo) > 1 else ""
+                heard = ""
+                if ln.peer_heartbeat is None and ln.sysid_given:
+                    heard = f" for system id {ln.sysid}"
+                raise MavlinkError(f"--mavlink {ln.url} ({ln.agent}): no {' / '.join(miss)} from the vehicle{heard} "
+                                   f"within {self.timeout_s:g} s{more}; is it running on that address?")
+            time.sleep(0.02)
+        for ln in self.links:
+            log.info("%s: vehicle found (type %d, autopilot %d)", ln, ln.peer_heartbeat.type, ln.peer_heartbeat.autopilot)
+        ids = [ln.sysid for ln in self.links]
+        if len(set(ids)) != len(ids):
+            raise MavlinkError(f"--mavlink: two links reach the same system id ({ids}); each agent needs its own vehicle")
+        self.connected = True
+
+    @staticmethod
+    def _warm_up(scn) -> None:
+        """Compile the controller kernel now (cached by Numba), not in the first real-time step."""
+        try:
+            from ..formation import initial_configurations
+            from ..sim import make_controller, resolve_controller
+
+            ctrl = make_controller(resolve_controller(scn, "mavlink"))
+            ctrl.step(scn.reference.g0, scn.reference.twist(0.0), initial_configurations(scn), None)
+        except Exception as exc:  # pragma: no cover - the run itself reports real problems
+            log.debug("controller warm-up failed: %s", exc)
+
+    # ------------------------------------------------------------ telemetry
+    def _measure(self, now: float):
+        """Per vehicle: position (N,3), velocity (N,3), R_body (N,3,3), airspeed (N,), position age (N,)."""
+        n = len(self.links)
+        p = np.zeros((n, 3))
+        v = np.zeros((n, 3))
+        R = np.zeros((n, 3, 3))
+        air = np.zeros(n)
+        age = np.zeros(n)
+        for i, ln in enumerate(self.links):
+            t_pos, m = ln.latest[self._pos_type]
+            if self.position == "local":
+                pi = np.array([m.x, m.y, m.z], dtype=float)
+                vi = np.array([m.vx, m.vy, m.vz], dtype=float)
+            else:
+                ecef = geodetic_to_ecef(math.radians(m.lat * 1e-7), math.radians(m.lon * 1e-7), m.alt * 1e-3)
+                pi = ecef_to_ned(ecef, self.lat0, self.lon0, self.alt0)
+                vi = np.array([m.vx, m.vy, m.vz], dtype=float) * 0.01
+            age[i] = now - t_pos
+            p[i] = pi + vi * min(max(age[i], 0.0), MAX_EXTRAPOLATION_S)
+            v[i] = vi
+            _, a = ln.latest["ATTITUDE_QUATERNION"]
+            try:
+                R[i] = quat_to_R((a.q1, a.q2, a.q3, a.q4))
+            except ValueError:
+                R[i] = np.eye(3)
+            hud = ln.latest.get("VFR_HUD")
+            air[i] = hud[1].airspeed if hud is not None and hud[1].airspeed > 0 else float(np.linalg.norm(vi))
+        return p, v, R, air, age
+
+    def _check_lost(self, now: float) -> None:
+        for ln in self.links:
+            hb_age = now - ln.peer_heartbeat_wall
+            pos_age = now - ln.latest[self._pos_type][0]
+            if hb_age > self.lost_after_s or pos_age > self.lost_after_s:
+                what = "HEARTBEAT" if hb_age > self.lost_after_s else self._pos_type
+                self.streamer.lost = {"agent": ln.agent, "url": str(ln.url), "system_id": ln.sysid, "silent_s": round(max(hb_age, pos_age), 2)}
+                raise SimulationFault(f"vehicle lost: no {what} for {max(hb_age, pos_age):.1f} s from system id {ln.sysid} on {ln.url}",
+                                      ln.agent)
+
+    # ------------------------------------------------------------ the Backend interface
+    def start(self, scn, g0) -> BackendState:
+        if not self.connected:
+            try:
+                self.connect(scn)
+            except MavlinkError as exc:
+                raise SimulationFault(str(exc)) from None
+        self.scn = scn
+        self.dt = scn.dt_s
+        self.n = scn.dag.n
+        self.k = 0
+        self.streamer.poll()
+        now = time.monotonic()
+        p, v, R_body, air, age = self._measure(now)
+        speed = np.linalg.norm(v, axis=-1)
+        slow = np.flatnonzero(speed < 1.0)
+        if len(slow):
+            raise SimulationFault(f"vehicle {self.links[slow[0]].agent} is not flying (ground speed {speed[slow[0]]:.1f} m/s)",
+                                  self.links[slow[0]].agent)
+        x = v / speed[:, None]
+        y0 = R_body[:, :, 1]
+        y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
+        bad = np.linalg.norm(y, axis=-1) < 1e-6
+        y[bad] = np.cross(np.array([0.0, 0.0, 1.0]), x[bad])
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        self.R_path = np.stack([x, y, np.cross(x, y)], axis=-1)
+        # the anchor: root position and course onto the scenario's initial root configuration
+        r = scn.dag.root
+        psi_ref = float(R_to_euler(g0[r, :3, :3])[2])
+        chi = math.atan2(v[r, 1], v[r, 0])
+        dpsi = psi_ref - chi
+        self.A = euler_to_R(0.0, 0.0, dpsi)
+        self.d = g0[r, :3, 3] - self.A @ p[r]
+        self.streamer.anchor = {"rotation_deg": round(math.degrees(dpsi), 4), "offset_ned_m": [round(float(c), 4) for c in self.d],
+                                "root_start_ned_m": [round(float(c), 4) for c in p[r]]}
+        self.streamer.lost = None
+        self._last = (p, v, R_body, air, age)
+        self.streamer.wall0 = time.monotonic()  # t = 0 is now
+        log.info("MAVLink backend: %d vehicles, anchor rotation %.1f deg, offset %s m", self.n, math.degrees(dpsi),
+                 np.round(self.d, 1).tolist())
+        return self._state()
+
+    def step(self, commands) -> BackendState:
+        commands = np.asarray(commands, dtype=float)
+        t = self.k * self.dt
+        p, v, R_body, air, _ = self._last
+        eul = R_to_euler(R_body)
+        alpha = eul[:, 1] + np.arcsin(np.clip(self.R_path[:, 2, 0], -1, 1))
+        self.streamer.step(t, commands, self.R_path, air, -self.R_path[:, 2, 0], alpha, eul[:, 2])
+        self.k += 1
+        self.streamer.pace(self.k * self.dt)
+        self.streamer.poll()
+        now = time.monotonic()
+        self._check_lost(now)
+        p, v, R_body, air, age = self._measure(now)
+        speed = np.linalg.norm(v, axis=-1)
+        x_new = np.where((speed > 1.0)[:, None], v / np.maximum(speed, 1e-9)[:, None], self.R_path[..., 0])
+        y = _rotate_to(self.R_path[..., 0], x_new, self.R_path[..., 1])
+        roll = commands[:, 0] * self.dt
+        z = np.cross(x_new, y)
+        y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
+        y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        self.R_path = np.stack([x_new, y, np.cross(x_new, y)], axis=-1)
+        self._last = (p, v, R_body, air, age)
+        return self._state()
+
+    def _state(self) -> BackendState:
+        p, _, R_body, air, age = self._last
+        A = self.A
+        g = se3_from_rp(A @ self.R_path, p @ A.T + self.d)
+        eul = R_to_euler(A @ R_body)
+        extras = dict(zip(EXTRA_COLUMNS, (eul[:, 0], eul[:, 1], eul[:, 2], air, age)))
+        return BackendState(g, None, extras)
+
+    def close(self) -> None:
+        self.streamer.close()

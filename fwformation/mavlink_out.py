@@ -1,0 +1,734 @@
+"""MAVLink output: the formation's commands as setpoints for external autopilots, one vehicle per link.
+
+Links
+    One URL per vehicle, in agent order: ``udpin:HOST:PORT`` (listen; replies
+    go to whoever sent to us), ``udpout:HOST:PORT`` (send to a peer), ``udp:``
+    (= ``udpin``) or ``tcp:HOST:PORT`` (connect). Nothing is broadcast:
+    ``udpbcast:``, ``mcast:`` and broadcast addresses are refused. The
+    defaults are loopback and follow the SITLs' own conventions: PX4 sends its
+    offboard-API link to UDP 14540+i (instance i) and expects the API to listen
+    there, so ``udpin:127.0.0.1:14540+i``; ArduPilot's ``sim_vehicle.py -I i``
+    with MAVProxy outputs to 14550+10i, so ``udpin:127.0.0.1:14550+10i``.
+    ``--mavlink URL --mavlink-stride K`` gives vehicle i the port of URL plus K*i.
+
+Identity
+    Each vehicle's link has its own system id (``--mavlink-sysid``: a list, or
+    one number for the first vehicle and +1 for each next one; else adopted
+    from the first autopilot HEARTBEAT heard on that link; else 1+i with a
+    warning). We speak as that system id with component 191
+    (MAV_COMP_ID_ONBOARD_COMPUTER), like a companion computer of that vehicle,
+    and target its autopilot (component 1, or the one whose heartbeat we
+    heard). HEARTBEAT at 1 Hz: MAV_TYPE_ONBOARD_CONTROLLER (18),
+    MAV_AUTOPILOT_INVALID (8), MAV_STATE_ACTIVE.
+
+Profiles (``--autopilot``)
+    ``px4``: SET_ATTITUDE_TARGET with type_mask 0x80 (attitude ignored), the
+    commanded twist's rates as body rates FRD in rad/s and ``thrust`` 0..1 from
+    our own airspeed-to-throttle loop (:class:`ThrottleLoop`: the airframe's
+    trim throttle for the commanded speed, PI on the speed error, climb
+    feed-forward; PX4's offboard rate mode does not hold airspeed).
+
+    ``ardupilot``: ArduPlane in GUIDED ignores the rate fields and reads roll
+    and pitch out of ``q`` (as bank and pitch targets of its own attitude
+    loops, throttle from TECS). We send ``q`` with type_mask 0x47 (rates and
+    throttle ignored; never 0x80) built by :class:`AttitudeTargets`: the pitch
+    target integrates the commanded pitch rate (Euler kinematics of the
+    commanded twist, kept within 0.35 rad of the present flight-path angle)
+    plus the measured angle of attack; the bank target is the coordinated-turn
+    bank ``atan(V psi_dot / g)`` for the commanded heading rate (a fixed wing
+    turns by banking: the controlled frame's own roll is not a bank angle);
+    the yaw is the present heading. The speed goes as COMMAND_LONG
+    MAV_CMD_DO_CHANGE_SPEED (178; param1 0 = airspeed, param2 m/s, param3 -1 =
+    throttle unchanged), at most 2 Hz and only on a change above 0.2 m/s, and
+    repeated every 5 s in case one was lost.
+
+Time
+    ``time_boot_ms`` is the simulation time in ms modulo 2^32. Setpoints go at
+    ``--mavlink-rate`` (default 50 Hz, at most the control rate 1/dt) on the
+    simulation clock; with ``--realtime`` that clock is paced to the wall clock.
+
+Takeover (``--mavlink-takeover`` only)
+    After the setpoint stream has run for 1 s (PX4 needs it before it accepts
+    offboard), MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and
+    PX4's main mode OFFBOARD (6) or ArduPlane's GUIDED (15), repeated once a
+    second until the autopilot's heartbeat shows the mode (at most 5 times).
+    MAV_CMD_COMPONENT_ARM_DISARM only if that heartbeat says disarmed. Without
+    the flag nothing changes a mode or arms.
+
+``MAVLINK20=1`` is set before pymavlink is imported (otherwise it speaks
+MAVLink 1).
+"""
+
+from __future__ import annotations
+
+import errno
+import ipaddress
+import logging
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported anywhere
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from .frames import R_to_euler  # noqa: E402
+
+__all__ = [
+    "COMPONENT_ID", "PROFILES", "MASK_PX4", "MASK_ARDUPILOT", "MavlinkError", "LinkUrl", "parse_url", "link_urls",
+    "parse_sysids", "open_link", "euler_to_quat", "quat_to_R", "ThrottleLoop", "AttitudeTargets", "VehicleLink",
+    "Streamer", "time_boot_ms",
+]
+
+log = logging.getLogger(__name__)
+
+mavlink = mavutil.mavlink
+if getattr(mavlink, "WIRE_PROTOCOL_VERSION", "2.0") != "2.0":  # pragma: no cover - imported before us without MAVLINK20
+    raise ImportError("pymavlink.mavutil was imported before fwformation.mavlink_out without MAVLINK20=1: it speaks MAVLink 1")
+
+COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+PROFILES = ("px4", "ardupilot")
+MASK_PX4 = 0x80  # attitude ignored: body rates + thrust
+MASK_ARDUPILOT = 0x47  # body roll/pitch/yaw rates (1|2|4) and throttle (0x40) ignored: q only
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+PX4_MAIN_MODE_OFFBOARD = 6
+ARDUPLANE_MODE_GUIDED = 15
+GRAVITY = 9.80665
+
+_DEFAULT_BASE = {"px4": ("udpin", "127.0.0.1", 14540, 1), "ardupilot": ("udpin", "127.0.0.1", 14550, 10)}
+_SCHEMES = ("udpin", "udpout", "udp", "tcp")
+SPEED_MIN_INTERVAL_S = 0.5  # DO_CHANGE_SPEED at most 2 Hz
+SPEED_MIN_CHANGE_MPS = 0.2
+SPEED_REFRESH_S = 5.0
+PEER_LOST_S = 3.0
+
+
+class MavlinkError(ValueError):
+    """A MAVLink input or connection problem: one line, exit 2 at the CLI."""
+
+
+def time_boot_ms(t_s: float) -> int:
+    """Simulation time as MAVLink ``time_boot_ms``: ms, modulo 2^32."""
+    return int(round(t_s * 1000.0)) % (1 << 32)
+
+
+# ------------------------------------------------------------------ URLs
+@dataclass(frozen=True)
+class LinkUrl:
+    scheme: str  # udpin | udpout | tcp
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+    def with_port(self, port: int) -> "LinkUrl":
+        return LinkUrl(self.scheme, self.host, port)
+
+
+def parse_url(text: str) -> LinkUrl:
+    """``udpin:HOST:PORT`` and friends; MavlinkError naming what is wrong."""
+    parts = str(text).split(":")
+    if len(parts) != 3:
+        raise MavlinkError(f"{text!r}: not a link URL; expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
+    scheme, host, port_s = parts
+    if scheme in ("udpbcast", "mcast"):
+        raise MavlinkError(f"{text!r}: broadcast and multicast links are refused (use udpin/udpout to one address)")
+    if scheme not in _SCHEMES:
+        raise MavlinkError(f"{text!r}: unknown scheme {scheme!r} (use udpin, udpout or tcp)")
+    if scheme == "udp":
+        scheme = "udpin"
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise MavlinkError(f"{text!r}: port {port_s!r} is not a number") from None
+    if not 1 <= port <= 65535:
+        raise MavlinkError(f"{text!r}: port {port} is outside 1..65535")
+    if not host:
+        raise MavlinkError(f"{text!r}: no host")
+    try:
+        addr = ipaddress.ip_address(host)
+    except ValueError:
+        addr = None  # a host name: resolved when the link opens
+    if addr is not None and (addr == ipaddress.ip_address("255.255.255.255") or addr.is_multicast):
+        raise MavlinkError(f"{text!r}: {host} is a broadcast/multicast address; nothing is broadcast")
+    if addr is not None and scheme in ("udpout", "tcp") and addr.is_unspecified:
+        raise MavlinkError(f"{text!r}: cannot send to {host}; give the peer's address")
+    return LinkUrl(scheme, host, port)
+
+
+def link_urls(urls, n: int, profile: str, stride: int | None = None) -> list:
+    """The n vehicles' links: explicit URLs (one each), one URL plus a stride, or the profile's defaults."""
+    urls = list(urls or [])
+    if stride is not None and stride < 1:
+        raise MavlinkError(f"--mavlink-stride: must be >= 1, got {stride}")
+    if not urls:
+        scheme, host, base, k = _DEFAULT_BASE[profile]
+        k = stride or k
+        out = [LinkUrl(scheme, host, base + k * i) for i in range(n)]
+    elif len(urls) == 1 and (stride is not None or n == 1):
+        u = parse_url(urls[0])
+        out = [u.with_port(u.port + (stride or 0) * i) for i in range(n)]
+    else:
+        if stride is not None:
+            raise MavlinkError(f"--mavlink-stride: applies to a single --mavlink URL, got {len(urls)} URLs")
+        if len(urls) != n:
+            raise MavlinkError(f"--mavlink: {len(urls)} URL(s) for {n} vehicles; give one per agent (in agent order), "
+                               "or one URL and --mavlink-stride K")
+        out = [parse_url(u) for u in urls]
+    if out and out[-1].port > 65535:
+        raise MavlinkError(f"--mavlink-stride: vehicle {n - 1} would get port {out[-1].port} > 65535")
+    seen = {}
+    for i, u in enumerate(out):
+        key = (u.scheme == "udpin", u.host, u.port)
+        if key in seen:
+            raise MavlinkError(f"--mavlink: vehicles {seen[key]} and {i} share the link {u}")
+        seen[key] = i
+    return out
+
+
+def parse_sysids(text, n: int):
+    """``--mavlink-sysid``: ``"2,3,4"`` (one per vehicle) or ``"2"`` (2, 3, 4, ...); None if not given."""
+    if text is None:
+        return None
+    try:
+        ids = [int(s) for s in str(text).split(",")]
+    except ValueError:
+        raise MavlinkError(f"--mavlink-sysid: {text!r} is not a number or a comma-separated list of numbers") from None
+    if len(ids) == 1:
+        ids = [ids[0] + i for i in range(n)]
+    if len(ids) != n:
+        raise MavlinkError(f"--mavlink-sysid: {len(ids)} ids for {n} vehicles")
+    for s in ids:
+        if not 1 <= s <= 255:
+            raise MavlinkError(f"--mavlink-sysid: system id {s} is outside 1..255")
+    if len(set(ids)) != len(ids):
+        raise MavlinkError(f"--mavlink-sysid: system ids repeat: {ids}")
+    return ids
+
+
+def _probe_free(url: LinkUrl) -> None:
+    """A udpin port that someone else holds: pymavlink's SO_REUSEADDR would share it silently."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((url.host, url.port))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise MavlinkError(f"{url}: UDP port {url.port} is already in use on {url.host}") from None
+        raise MavlinkError(f"{url}: cannot listen: {exc.strerror or exc}") from None
+    finally:
+        s.close()
+
+
+def open_link(url: LinkUrl, sysid: int, component: int = COMPONENT_ID):
+    """A pymavlink connection speaking as (sysid, component); MavlinkError if it cannot open."""
+    if url.scheme == "udpin":
+        _probe_free(url)
+    elif url.scheme == "udpout":
+        try:
+            socket.getaddrinfo(url.host, url.port, socket.AF_INET, socket.SOCK_DGRAM)
+        except OSError:
+            raise MavlinkError(f"{url}: unknown host {url.host!r}") from None
+    try:
+        if url.scheme == "tcp":
+            conn = mavutil.mavtcp(f"{url.host}:{url.port}", source_system=sysid, source_component=component, retries=1)
+        else:
+            conn = mavutil.mavlink_connection(str(url), source_system=sysid, source_component=component)
+    except OSError as exc:
+        raise MavlinkError(f"{url}: cannot open the link: {exc.strerror or exc}") from None
+    conn.mav.robust_parsing = True
+    return conn
+
+
+# ------------------------------------------------------------------ attitude helpers
+def euler_to_quat(phi: float, theta: float, psi: float) -> tuple:
+    """(w, x, y, z) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (body -> NED), as MAVLink wants it."""
+    cf, sf = math.cos(phi / 2), math.sin(phi / 2)
+    ct, st = math.cos(theta / 2), math.sin(theta / 2)
+    cp, sp = math.cos(psi / 2), math.sin(psi / 2)
+    return (cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp, cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
+
+
+def quat_to_R(q) -> np.ndarray:
+    """Body -> NED rotation of a MAVLink quaternion (w, x, y, z); normalised first."""
+    w, x, y, z = (float(v) for v in q)
+    s = math.sqrt(w * w + x * x + y * y + z * z)
+    if not s > 0:
+        raise ValueError("zero quaternion")
+    w, x, y, z = w / s, x / s, y / s, z / s
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _trim_table(airframe_data: dict):
+    rows = sorted((float(r["airspeed_mps"]), float(r["throttle"])) for r in airframe_data.get("trims", []))
+    if not rows:
+        return np.array([20.0]), np.array([0.3])
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
+class ThrottleLoop:
+    """Airspeed to throttle for the px4 profile: trim table feed-forward, PI, climb feed-forward.
+
+    ``thrust = trim(v_cmd) + thr_kp e + thr_ki int(e) + thr_climb_ff sin(gamma)``,
+    ``e = v_cmd - v``, clipped to 0..1 with clamping anti-windup; the trim
+    throttle is interpolated in the airframe's straight-and-level trim table and
+    the gains are the airframe's (its YAML ``autopilot:``).
+    """
+
+    def __init__(self, airframe_data: dict):
+        gains = airframe_data.get("autopilot", {})
+        self.kp = float(gains.get("thr_kp", 0.4))
+        self.ki = float(gains.get("thr_ki", 0.15))
+        self.kff = float(gains.get("thr_climb_ff", 1.5))
+        self.v_tab, self.thr_tab = _trim_table(airframe_data)
+        self.i = 0.0
+
+    def update(self, v_cmd: float, v: float, climb_sin: float, dt: float) -> float:
+        e = v_cmd - v
+        ff = float(np.interp(v_cmd, self.v_tab, self.thr_tab)) + self.kff * climb_sin
+        u_free = ff + self.kp * e + self.ki * self.i
+        u = min(max(u_free, 0.0), 1.0)
+        if not ((u_free > 1.0 and e > 0) or (u_free < 0.0 and e < 0)):
+            self.i += e * dt
+        return u
+
+
+class AttitudeTargets:
+    """The ardupilot profile's roll/pitch targets from the commanded rates (see the module docstring)."""
+
+    PITCH_LEASH_RAD = 0.35
+    MAX_PITCH_RAD = math.radians(25.0)
+
+    def __init__(self, max_bank_rad: float = math.radians(35.0)):
+        self.max_bank = float(max_bank_rad)
+        self.theta_t = None
+
+    def update(self, omega, R_frame, speed: float, dt: float, alpha: float = 0.0, heading=None):
+        """Returns (q, roll, pitch, yaw) to send; ``R_frame`` the controlled frame, ``omega`` its commanded rates."""
+        phi, theta, psi = R_to_euler(np.asarray(R_frame, dtype=float))
+        p, q, r = (float(w) for w in omega[:3])
+        theta_dot = q * math.cos(phi) - r * math.sin(phi)
+        psi_dot = (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 0.2)
+        if self.theta_t is None:
+            self.theta_t = float(theta)
+        self.theta_t += theta_dot * dt
+        self.theta_t = min(max(self.theta_t, theta - self.PITCH_LEASH_RAD), theta + self.PITCH_LEASH_RAD)
+        self.theta_t = min(max(self.theta_t, -self.MAX_PITCH_RAD), self.MAX_PITCH_RAD)
+        bank = math.atan(max(speed, 0.0) * psi_dot / GRAVITY)
+        bank = min(max(bank, -self.max_bank), self.max_bank)
+        pitch = min(max(self.theta_t + alpha, -self.MAX_PITCH_RAD), self.MAX_PITCH_RAD)
+        yaw = float(psi if heading is None else heading)
+        return euler_to_quat(bank, pitch, yaw), bank, pitch, yaw
+
+
+# ------------------------------------------------------------------ one vehicle's link
+class VehicleLink:
+    """One vehicle: its connection, identity, the peer it hears, and the profile's senders."""
+
+    def __init__(self, index: int, agent_id: str, url: LinkUrl, profile: str, sysid: int | None,
+                 airframe_data: dict | None = None, max_bank_rad: float = math.radians(35.0)):
+        if profile not in PROFILES:
+            raise MavlinkError(f"--autopilot: unknown profile {profile!r} (use px4 or ardupilot)")
+        self.index, self.agent, self.url, self.profile = index, agent_id, url, profile
+        self.sysid = sysid
+        self.sysid_given = sysid is not None
+        self.target_component = 1
+        self.conn = open_link(url, sysid or 1)
+        self.peer_heartbeat_wall = None  # last autopilot heartbeat heard (wall time)
+        self.peer_heartbeat = None
+        self.peer_lost_warned = False
+        self.latest = {}  # message type -> (wall time, message) of the peer
+        self.throttle = ThrottleLoop(airframe_data or {})
+        self.att = AttitudeTargets(max_bank_rad)
+        self.last_speed = None  # (t, v) of the last DO_CHANGE_SPEED
+        self.takeover_tries = 0
+        self.takeover_next_t = None
+        self.takeover_done = False
+        self.armed_sent = False
+        self.stream_t0 = None
+
+    # identity
+    def set_sysid(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.conn.mav.srcSystem = sysid
+
+    def __str__(self) -> str:
+        return f"{self.agent} ({self.url}, system id {self.sysid})"
+
+    # receiving
+    def poll(self, now: float | None = None, limit: int = 500) -> int:
+        """Drain what has arrived (non-blocking); returns the number of messages."""
+        now = time.monotonic() if now is None else now
+        n = 0
+        while n < limit:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except (OSError, ValueError):  # a refused port, a corrupt packet: nothing to read now
+                break
+            if msg is None:
+                break
+            n += 1
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                continue
+            src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+            if mtype == "HEARTBEAT":
+                if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type in (6, MAV_TYPE_ONBOARD_CONTROLLER):
+                    continue  # a GCS or another companion, not the vehicle
+                if self.sysid is None:
+                    self.set_sysid(src_sys)
+                    log.info("%s: adopted system id %d from the autopilot's HEARTBEAT", self.agent, src_sys)
+                if src_sys != self.sysid:
+                    continue
+                self.target_component = src_comp
+                self.peer_heartbeat_wall = now
+                self.peer_heartbeat = msg
+                if self.peer_lost_warned:
+                    log.warning("%s: the autopilot's HEARTBEAT is back", self)
+                    self.peer_lost_warned = False
+            elif self.sysid is not None and src_sys != self.sysid:
+                continue
+            self.latest[mtype] = (now, msg)
+        return n
+
+    # sending
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+
+    def send_rates(self, t: float, omega, thrust: float) -> None:
+        self.conn.mav.set_attitude_target_send(
+            time_boot_ms(t), self.sysid, self.target_component, MASK_PX4, [1.0, 0.0, 0.0, 0.0],
+            float(omega[0]), float(omega[1]), float(omega[2]), float(thrust))
+
+    def send_attitude(self, t: float, q) -> None:
+        self.conn.mav.set_attitude_target_send(
+            time_boot_ms(t), self.sysid, self.target_component, MASK_ARDUPILOT, [float(c) for c in q], 0.0, 0.0, 0.0, 0.0)
+
+    def command(self, cmd: int, *params) -> None:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.sysid, self.target_component, cmd, 0, *p)
+
+    def maybe_speed(self, t: float, v: float) -> bool:
+        """DO_CHANGE_SPEED when the speed changed (> 0.2 m/s), at most 2 Hz, and every 5 s; True if sent."""
+        last = self.last_speed
+        if last is not None:
+            dt = t - last[0]
+            if dt < SPEED_MIN_INTERVAL_S - 1e-9:
+                return False
+            if abs(v - last[1]) <= SPEED_MIN_CHANGE_MPS and dt < SPEED_REFRESH_S - 1e-9:
+                return False
+        self.command(MAV_CMD_DO_CHANGE_SPEED, 0, v, -1, 0)
+        self.last_speed = (t, v)
+        return True
+
+    def takeover_step(self, t: float) -> str | None:
+        """The mode change (and arming if needed) once the stream has run 1 s; returns what was sent."""
+        if self.takeover_done or self.stream_t0 is None or t - self.stream_t0 < 1.0:
+            return None
+        hb = self.peer_heartbeat
+        want = PX4_MAIN_MODE_OFFBOARD if self.profile == "px4" else ARDUPLANE_MODE_GUIDED
+        if hb is not None:
+            mode = (hb.custom_mode >> 16) & 0xFF if self.profile == "px4" else hb.custom_mode
+            if mode == want:
+                self.takeover_done = True
+                log.info("%s: the autopilot is in %s", self, "OFFBOARD" if self.profile == "px4" else "GUIDED")
+                return None
+        if self.takeover_next_t is not None and t < self.takeover_next_t:
+            return None
+        if self.takeover_tries >= 5:
+            self.takeover_done = True
+            log.warning("%s: the autopilot did not switch to %s after 5 requests", self,
+                        "OFFBOARD" if self.profile == "px4" else "GUIDED")
+            return None
+        sent = "mode"
+        if hb is not None and not (hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) and not self.armed_sent:
+            self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            self.armed_sent = True
+            sent = "arm+mode"
+        self.command(MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, want, 0)
+        self.takeover_tries += 1
+        self.takeover_next_t = t + 1.0
+        return sent
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:  # pragma: no cover
+            pass
+
+
+# ------------------------------------------------------------------ the streamer
+SENT_COLUMNS = ("t", "agent", "sysid", "time_boot_ms", "type_mask", "body_roll_rate", "body_pitch_rate", "body_yaw_rate",
+                "thrust", "q_w", "q_x", "q_y", "q_z", "speed_cmd")
+
+
+class Streamer:
+    """Setpoints for every vehicle from the controller's commands; heartbeats; optional takeover.
+
+    Used by ``fwformation run --mavlink`` (as ``simulate``'s ``on_step``
+    observer) and by the mavlink backend (from its ``step``). ``sent`` keeps
+    one row per setpoint (``SENT_COLUMNS``) for ``mavlink.csv``.
+    """
+
+    def __init__(self, links, profile: str, rate_hz: float, dt_s: float, realtime: bool = False, takeover: bool = False):
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise MavlinkError(f"--mavlink-rate: must be a positive number of Hz, got {rate_hz:g}")
+        if rate_hz > 1.0 / dt_s + 1e-9:
+            raise MavlinkError(f"--mavlink-rate: {rate_hz:g} Hz is above the control rate 1/dt = {1.0 / dt_s:g} Hz "
+                               "(the commands change once a control step)")
+        if profile == "px4" and rate_hz <= 2.0 and links:
+            log.warning("--mavlink-rate %g Hz: PX4 leaves offboard when the setpoints come at 2 Hz or less", rate_hz)
+        self.links = list(links)
+        self.profile = profile
+        self.period = 1.0 / rate_hz
+        self.dt = dt_s
+        self.realtime = realtime
+        self.takeover = takeover
+        self.next_sp = 0.0
+        self.next_hb = 0.0
+        self.wall0 = None
+        self.sent = []
+        self.n_heartbeats = 0
+        self.last_t = None
+
+    # pacing
+    def pace(self, t: float) -> None:
+        """With realtime, wait until the wall clock reaches simulation time t."""
+        if not self.realtime:
+            return
+        now = time.monotonic()
+        if self.wall0 is None:
+            self.wall0 = now - t
+            return
+        delay = self.wall0 + t - now
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -0.5:  # fell behind (a slow step): do not try to catch up in a burst
+            log.warning("realtime: %.2f s behind the wall clock at t = %.2f s; resynchronising", -delay, t)
+            self.wall0 = now - t
+
+    def poll(self) -> None:
+        now = time.monotonic()
+        for ln in self.links:
+            ln.poll(now)
+            if ln.peer_heartbeat_wall is not None and now - ln.peer_heartbeat_wall > PEER_LOST_S and not ln.peer_lost_warned:
+                log.warning("%s: no HEARTBEAT from the autopilot for %.0f s", ln, PEER_LOST_S)
+                ln.peer_lost_warned = True
+
+    def wait_for_peers(self, timeout_s: float) -> None:
+        """Adopt system ids from the autopilots' heartbeats (links without a given id), bounded by timeout_s."""
+        todo = [ln for ln in self.links if ln.sysid is None]
+        deadline = time.monotonic() + timeout_s
+        while todo and time.monotonic() < deadline:
+            for ln in todo:
+                if ln.url.scheme != "udpin" and ln.peer_heartbeat is None:
+                    ln.heartbeat()  # a udpout/tcp peer may answer only once it has heard us
+            time.sleep(0.05)
+            self.poll()
+            todo = [ln for ln in todo if ln.sysid is None]
+        for ln in todo:
+            ln.set_sysid(ln.index + 1)
+            log.warning("%s: no autopilot HEARTBEAT within %g s; using system id %d (give --mavlink-sysid to choose)",
+                        ln.url, timeout_s, ln.sysid)
+
+    def step(self, t: float, cmds, frames, speeds, climb_sins, alphas=None, headings=None) -> None:
+        """Send what is due at simulation time t: setpoints at the rate, heartbeats at 1 Hz, takeover.
+
+        ``cmds`` (N, 6) the commands of this step; ``frames`` (N, 3, 3) the
+        controlled frames; ``speeds`` (N,) measured airspeeds; ``climb_sins`` (N,)
+        sine of the climb angle; ``alphas``/``headings`` (N,) or None.
+        """
+        self.pace(t)
+        self.poll()
+        dt = self.dt if self.last_t is None else max(t - self.last_t, 0.0)
+        self.last_t = t
+        if t + 1e-9 >= self.next_hb:
+            for ln in self.links:
+                ln.heartbeat()
+            self.n_heartbeats += 1
+            self.next_hb += 1.0
+            while self.next_hb <= t:
+                self.next_hb += 1.0
+        due = t + 1e-9 >= self.next_sp
+        for i, ln in enumerate(self.links):
+            c = cmds[i]
+            v_meas = float(speeds[i]) if speeds is not None and math.isfinite(speeds[i]) else float(c[3])
+            if self.profile == "px4":
+                thrust = ln.throttle.update(float(c[3]), v_meas, float(climb_sins[i]), dt)
+                if due:
+                    ln.send_rates(t, c[:3], thrust)
+                    self.sent.append((t, ln.agent, ln.sysid, time_boot_ms(t), MASK_PX4, float(c[0]), float(c[1]), float(c[2]),
+                                      thrust, 1.0, 0.0, 0.0, 0.0, float("nan")))
+            else:
+                alpha = 0.0 if alphas is None or not math.isfinite(alphas[i]) else float(alphas[i])
+                head = None if headings is None or not math.isfinite(headings[i]) else float(headings[i])
+                q, _, _, _ = ln.att.update(c[:3], frames[i], v_meas, dt, alpha, head)
+                speed_sent = ln.maybe_speed(t, float(c[3]))
+                if due:
+                    ln.send_attitude(t, q)
+                    self.sent.append((t, ln.agent, ln.sysid, time_boot_ms(t), MASK_ARDUPILOT, 0.0, 0.0, 0.0, 0.0,
+                                      q[0], q[1], q[2], q[3], float(c[3]) if speed_sent else float("nan")))
+            if due and ln.stream_t0 is None:
+                ln.stream_t0 = t
+            if self.takeover:
+                what = ln.takeover_step(t)
+                if what:
+                    log.info("%s: takeover: %s request %d", ln, what, ln.takeover_tries)
+        if due:
+            self.next_sp += self.period
+            if self.next_sp <= t:  # never more than one setpoint a step
+                self.next_sp = t + self.period * (1 - 1e-6)
+
+    def write_csv(self, path) -> None:
+        from pathlib import Path
+
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.partial")
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(",".join(SENT_COLUMNS) + "\n")
+            for row in self.sent:
+                fh.write(f"{row[0]:.6f},{row[1]},{row[2]},{row[3]},{row[4]}," + ",".join(f"{x:.9g}" for x in row[5:]) + "\n")
+        os.replace(tmp, path)
+
+    def close(self) -> None:
+        for ln in self.links:
+            ln.close()
+
+
+def frame_inputs(state, n: int, cmd):
+    """From a BackendState: (frames, airspeeds, climb sines, alphas, headings) for :meth:`Streamer.step`."""
+    g = state.g
+    frames = g[:, :3, :3]
+    ex = state.extras or {}
+    speeds = np.asarray(ex.get("airspeed_mps", cmd[:, 3]), dtype=float)
+    climb = -frames[:, 2, 0]
+    alphas = headings = None
+    if "body_pitch" in ex:
+        alphas = np.asarray(ex["body_pitch"], dtype=float) + np.arcsin(np.clip(frames[:, 2, 0], -1, 1))
+        headings = np.asarray(ex["body_yaw"], dtype=float)
+    return frames, speeds, climb, alphas, headings
+
+
+# ------------------------------------------------------------------ the CLI's entry
+class MavlinkSession:
+    """What ``fwformation run`` sets up from its MAVLink flags (see :func:`setup`)."""
+
+    def __init__(self, scn, streamer, links, backend_options, realtime, timeout_s, profile, rate_hz):
+        self.scn = scn
+        self.streamer = streamer
+        self.links = links
+        self.backend_options = backend_options
+        self.realtime = realtime
+        self.timeout_s = timeout_s
+        self.profile = profile
+        self.rate_hz = rate_hz
+        self._waited = False
+
+    def prepare(self) -> None:
+        """Before an output run: adopt system ids from the peers' heartbeats (bounded wait)."""
+        if self.links and not self._waited:
+            self._waited = True
+            if any(ln.sysid is None for ln in self.links):
+                self.streamer.wait_for_peers(min(self.timeout_s, 3.0))
+            for ln in self.links:
+                if ln.url.scheme == "udpin" and not ln.conn.clients:
+                    log.warning("%s: no peer has sent anything to this listening link yet; setpoints go out once one does", ln)
+
+    def on_step(self, k, t, state, out) -> None:
+        """``simulate``'s observer: pace (``--realtime``) and stream the commands of step k."""
+        if not self.links:  # --realtime alone
+            self.streamer.pace(float(t))
+            return
+        cmd = out.cmd
+        frames, speeds, climb, alphas, headings = frame_inputs(state, len(cmd), cmd)
+        self.streamer.step(float(t), cmd, frames, speeds, climb, alphas, headings)
+
+    def summary(self) -> dict:
+        return {
+            "profile": self.profile,
+            "rate_hz": self.rate_hz,
+            "realtime": self.realtime,
+            "links": [{"agent": ln.agent, "url": str(ln.url), "system_id": ln.sysid, "component_id": COMPONENT_ID}
+                      for ln in self.links],
+            "setpoints_sent": len(self.streamer.sent),
+            **({"anchor": getattr(self.streamer, "anchor", None), "lost": getattr(self.streamer, "lost", None)}
+               if self.backend_options is not None else {}),
+        }
+
+    def finish(self, out_dir) -> dict:
+        """Write ``setpoints.csv`` (output runs) and close the links; the ``summary.json`` entry."""
+        s = self.summary()
+        if self.links and self.backend_options is None:
+            self.streamer.write_csv(out_dir / "setpoints.csv")
+            s["csv"] = "setpoints.csv"
+        self.close()
+        return s
+
+    def close(self) -> None:
+        if self.streamer is not None:
+            self.streamer.close()
+
+
+def setup(args, scn, backend_names) -> MavlinkSession | None:
+    """Validate the MAVLink flags of ``fwformation run`` and open the links; None if none is used.
+
+    Raises MavlinkError (exit 2) for a bad URL, a busy port, a bad rate or id list.
+    """
+    from .airframe import AirframeError, find_airframe
+
+    urls = [u for u in (args.mavlink or []) if u != "default"]
+    use = args.mavlink is not None or "mavlink" in backend_names
+    if not use:
+        if args.mavlink_stride is not None or args.mavlink_sysid is not None or args.mavlink_takeover:
+            raise MavlinkError("--mavlink-stride/--mavlink-sysid/--mavlink-takeover: need --mavlink (or --backend mavlink)")
+        if args.realtime:
+            return MavlinkSession(scn, Streamer([], "px4", 1.0 / scn.dt_s, scn.dt_s, realtime=True), [], None, True,
+                                  args.mavlink_timeout, None, None)
+        return None
+    if len(backend_names) != 1:
+        raise MavlinkError("--mavlink: streams one run; use --backend kinematic, jsbsim or mavlink, not both")
+    if not (args.mavlink_timeout > 0 and math.isfinite(args.mavlink_timeout)):
+        raise MavlinkError(f"--mavlink-timeout: must be a positive number of seconds, got {args.mavlink_timeout:g}")
+    closed = backend_names[0] == "mavlink"
+    realtime = bool(args.realtime or closed)
+    if args.mavlink_takeover and not realtime:
+        raise MavlinkError("--mavlink-takeover: needs --realtime (an autopilot flies on the wall clock)")
+    n = scn.dag.n
+    ids = [a.id for a in scn.agents]
+    if closed and scn.backend.leader == "virtual":
+        raise MavlinkError("--backend mavlink: backend.leader: virtual is not supported; every agent is a vehicle")
+    url_list = link_urls(urls, n, args.autopilot, args.mavlink_stride)
+    sysids = parse_sysids(args.mavlink_sysid, n)
+    if not (args.mavlink_rate > 0 and math.isfinite(args.mavlink_rate)):
+        raise MavlinkError(f"--mavlink-rate: must be a positive number of Hz, got {args.mavlink_rate:g}")
+    links = []
+    try:
+        for i in range(n):
+            name = scn.agents[i].aircraft or scn.backend.aircraft
+            try:
+                data = find_airframe(name).data
+            except AirframeError:
+                data = {}
+            bank = float(data.get("limits", {}).get("max_bank_rad", math.radians(35.0)))
+            links.append(VehicleLink(i, ids[i], url_list[i], args.autopilot, sysids[i] if sysids else None, data, bank))
+        streamer = Streamer(links, args.autopilot, args.mavlink_rate, scn.dt_s, realtime=realtime, takeover=args.mavlink_takeover)
+    except Exception:
+        for ln in links:
+            ln.close()
+        raise
+    opts = None
+    if closed:
+        opts = {"streamer": streamer, "timeout_s": args.mavlink_timeout, "position": args.mavlink_position}
+    sess = MavlinkSession(scn, streamer, links, opts, realtime, args.mavlink_timeout, args.autopilot, args.mavlink_rate)
+    return sess
