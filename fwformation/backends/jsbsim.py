@@ -46,9 +46,14 @@ import numpy as np
 from ..airframe import FT, AirframeError, find_airframe, load_fdm, trim_level
 from ..autopilot import Measurement, make_autopilot
 from ..formation import ideal_formation
-from ..frames import R_to_euler, ecef_to_ned, euler_to_R, geodetic_to_ecef, ned_to_geodetic
+from ..frames import R_to_euler, ecef_to_ned_rotation, euler_to_R, geodetic_to_ecef, ned_to_geodetic
 from ..lie import cross3, se3_exp, se3_from_rp
 from ..sim import BackendState, SimulationFault
+
+try:
+    from .. import fastap as _fastap
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _fastap = None
 
 __all__ = ["JSBSimBackend", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
 
@@ -117,17 +122,36 @@ def _rotate_to(a, b, v):
     return np.where((s > 1e-15)[:, None], out, v)
 
 
+def path_frame_update(v, v_prev, a_est, R_path, wx, h):
+    """After an FDM step (numpy reference, in place): the filtered acceleration, and the path frame
+    carried by the minimal rotation onto the new velocity ``v`` and rolled by ``wx h``."""
+    a_est += (h / (_ACCEL_TAU_S + h)) * ((v - v_prev) / h - a_est)
+    x_old = R_path[..., 0].copy()
+    x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+    y = _rotate_to(x_old, x_new, R_path[..., 1])
+    roll = np.asarray(wx) * h
+    z = cross3(x_new, y)
+    y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
+    y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
+    y /= np.linalg.norm(y, axis=-1, keepdims=True)
+    R_path[..., 0], R_path[..., 1], R_path[..., 2] = x_new, y, cross3(x_new, y)
+    v_prev[...] = v
+
+
 class JSBSimBackend:
     """Fly the agents on JSBSim aircraft (see the module docstring)."""
 
     name = "jsbsim"
 
-    def __init__(self, origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M)):
+    def __init__(self, origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M), use_compiled: bool = True):
+        self.use_compiled = use_compiled
         self.lat0 = math.radians(origin[0])
         self.lon0 = math.radians(origin[1])
         self.alt0 = float(origin[2])
         self.fdms = []
         self.trims = []
+        self._origin_ecef = geodetic_to_ecef(self.lat0, self.lon0, self.alt0)
+        self._ecef_to_ned = ecef_to_ned_rotation(self.lat0, self.lon0)
 
     # ------------------------------------------------------------ set-up
     def start(self, scn, g0):
@@ -214,7 +238,9 @@ class JSBSimBackend:
         y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
         y /= np.linalg.norm(y, axis=-1, keepdims=True)
         self.R_path = np.stack([x, y, cross3(x, y)], axis=-1)
-        self.omega_x_applied = np.zeros(m)
+        # the compiled path loop (same numbers as autopilot.PathAutopilot, tests/test_fastap.py)
+        self._fast = self.kind == "path" and _fastap is not None and self.use_compiled
+        self._ap = _fastap.pack_gains(self.autopilot) if self._fast else None
         log.info("JSBSim backend: %d aircraft, %g Hz, %d FDM steps per control step, inner loop %s",
                  m, spec.fdm_hz, self.k, self.kind)
         return self._state(np.asarray(xi_ideal, dtype=float))
@@ -235,7 +261,7 @@ class JSBSimBackend:
 
     def _positions(self):
         ecef = geodetic_to_ecef(self.raw[:, _LAT], self.raw[:, _LON], self.raw[:, _H] * FT)
-        return ecef_to_ned(ecef, self.lat0, self.lon0, self.alt0)
+        return (ecef - self._origin_ecef) @ self._ecef_to_ned.T
 
     def _measurement(self, R_body):
         r = self.raw
@@ -249,11 +275,16 @@ class JSBSimBackend:
         commands = np.asarray(commands, dtype=float)
         cmd = commands[self.flown]
         h = self.h
+        wx = np.ascontiguousarray(cmd[:, 0])
         for _ in range(self.k):
-            R_body = self._R_body()
-            frame = self.R_path if self.kind == "path" else R_body
-            sc, _diag = self.autopilot.update(self._measurement(R_body), frame, cmd[:, :3], cmd[:, 3])
-            self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3] = sc.aileron, sc.elevator, sc.rudder, sc.throttle
+            if self._fast:
+                _fastap.path_autopilot(self.raw, _VN, _PHI, _P, _ALPHA, _BETA, _NZ, self.a_est, self.R_path, cmd,
+                                       *self._ap, h, self.surf)
+            else:
+                R_body = self._R_body()
+                frame = self.R_path if self.kind == "path" else R_body
+                sc, _diag = self.autopilot.update(self._measurement(R_body), frame, cmd[:, :3], cmd[:, 3])
+                self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3] = sc.aileron, sc.elevator, sc.rudder, sc.throttle
             for j, fdm in enumerate(self.fdms):
                 w = self.nodes_w[j]
                 s = self.surf[j]
@@ -263,19 +294,10 @@ class JSBSimBackend:
                 w[3].set_double_value(s[3])
                 fdm.run()
             self._read()
-            v = self._v_ned()
-            self.a_est += (h / (_ACCEL_TAU_S + h)) * ((v - self.v_prev) / h - self.a_est)
-            x_old = self.R_path[..., 0]
-            x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
-            y = _rotate_to(x_old, x_new, self.R_path[..., 1])
-            roll = cmd[:, 0] * h
-            z = cross3(x_new, y)
-            y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
-            y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
-            y /= np.linalg.norm(y, axis=-1, keepdims=True)
-            R = self.R_path
-            R[..., 0], R[..., 1], R[..., 2] = x_new, y, cross3(x_new, y)
-            self.v_prev = v
+            if self._fast:
+                _fastap.path_frame_update(self.raw, _VN, self.v_prev, self.a_est, self.R_path, wx, h, _ACCEL_TAU_S)
+            else:
+                path_frame_update(self._v_ned(), self.v_prev, self.a_est, self.R_path, cmd[:, 0], h)
             self._check_faults()
         if self.virtual:
             r = self.scn.dag.root
@@ -331,10 +353,9 @@ class JSBSimBackend:
             r = self.scn.dag.root
             g[r] = self.g_virtual
             xi[r] = commands[r]
-        eul = R_to_euler(R_body)
         r = self.raw
         for c, val in zip(EXTRA_COLUMNS, (
-            eul[:, 0], eul[:, 1], eul[:, 2], r[:, _VT] * FT, r[:, _ALPHA], r[:, _BETA], r[:, _NZ],
+            r[:, _PHI], r[:, _THE], (r[:, _PSI] + np.pi) % (2 * np.pi) - np.pi, r[:, _VT] * FT, r[:, _ALPHA], r[:, _BETA], r[:, _NZ],
             self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3],
         )):
             extras[c][f] = val

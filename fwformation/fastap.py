@@ -1,0 +1,176 @@
+"""The ``path`` inner loop and the flight-path frame update, compiled with Numba.
+
+The same arithmetic as :class:`fwformation.autopilot.PathAutopilot` and the
+JSBSim backend's path-frame propagation, aircraft by aircraft in scalar code,
+one compiled call per FDM step instead of some two hundred small numpy
+operations. ``tests/test_fastap.py`` checks it against the numpy reference
+step by step (surfaces and integrators to 1e-12). The numpy classes stay the
+readable definition; the backend uses this module when Numba is present.
+
+Array layouts (M aircraft):
+
+* ``raw`` (M, R): the backend's property read-out, columns as ``COLS`` names them;
+* ``gains`` (M, len(PathAutopilot.GAINS)) in that order;
+* ``lims`` (M, 3): max bank (rad), max load factor, operating alpha limit (rad);
+* ``trims`` (M, 4): roll, pitch, yaw trims (norm) and the trim throttle;
+* ``integ`` (M, 6): roll-rate, load-factor and throttle integrators, then the
+  normal-acceleration integrator (3, world frame).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .autopilot import GRAVITY_MPS2
+
+__all__ = ["path_autopilot", "path_frame_update", "pack_gains"]
+
+FT = 0.3048
+
+
+def pack_gains(autopilot) -> tuple:
+    """The arrays the kernel wants, from a :class:`~fwformation.autopilot.PathAutopilot`."""
+    g = autopilot.g
+    gains = np.stack([g[n] for n in autopilot.GAINS], axis=1).astype(float)
+    lims = np.stack([autopilot.max_bank, autopilot.max_n, autopilot.alpha_max], axis=1).astype(float)
+    t = autopilot.trim
+    trims = np.stack([t["roll"], t["pitch"], t["yaw"], t["throttle"]], axis=1).astype(float)
+    integ = np.zeros((autopilot.m, 6))
+    integ[:, 0] = autopilot.i_p
+    integ[:, 1] = autopilot.i_n
+    integ[:, 2] = autopilot.i_thr
+    integ[:, 3:] = autopilot.i_acc
+    return gains, lims, trims, integ
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    return min(max(x, lo), hi)
+
+
+@njit(cache=True)
+def _pi(err, integ, kp, ki, dt, lo, hi, ff):
+    u_free = ff + kp * err + ki * integ
+    u = _clip(u_free, lo, hi)
+    grow = (u_free > hi and err > 0) or (u_free < lo and err < 0)
+    if not grow:
+        integ = integ + err * dt
+    return u, integ
+
+
+@njit(cache=True)
+def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_path, cmd,
+                   gains, lims, trims, integ, dt, surf):
+    """One step of the path inner loop for every aircraft; writes ``surf`` (M, 4) and ``integ``."""
+    g0 = GRAVITY_MPS2
+    for j in range(raw.shape[0]):
+        (bank_kp, p_kp, p_ki, p_max, n_kp, n_ki, q_kd, beta_kp, r_kd,
+         acc_ki, acc_i_max, thr_kp, thr_ki, thr_climb_ff) = (
+            gains[j, 0], gains[j, 1], gains[j, 2], gains[j, 3], gains[j, 4], gains[j, 5], gains[j, 6],
+            gains[j, 7], gains[j, 8], gains[j, 9], gains[j, 10], gains[j, 11], gains[j, 12], gains[j, 13])
+        vx, vy, vz = raw[j, c_v] * FT, raw[j, c_v + 1] * FT, raw[j, c_v + 2] * FT
+        V = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ph, th, ps = raw[j, c_euler], raw[j, c_euler + 1], raw[j, c_euler + 2]
+        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        # body axes in NED (columns of Rz Ry Rx)
+        bx0, bx1, bx2 = cp * ct, sp * ct, -st
+        by0, by1, by2 = -sp * cf + cp * st * sf, cp * cf + sp * st * sf, ct * sf
+        bz0, bz1, bz2 = sp * sf + cp * st * cf, -cp * sf + sp * st * cf, ct * cf
+        x0, x1, x2 = R_path[j, 0, 0], R_path[j, 1, 0], R_path[j, 2, 0]
+        y0, y1, y2 = R_path[j, 0, 1], R_path[j, 1, 1], R_path[j, 2, 1]
+        z0, z1, z2 = R_path[j, 0, 2], R_path[j, 1, 2], R_path[j, 2, 2]
+        wy, wz = cmd[j, 1], cmd[j, 2]
+        an0 = V * (wz * y0 - wy * z0)
+        an1 = V * (wz * y1 - wy * z1)
+        an2 = V * (wz * y2 - wy * z2)
+        ax, ay, az = a_est[j, 0], a_est[j, 1], a_est[j, 2]
+        ad = ax * x0 + ay * x1 + az * x2
+        am0, am1, am2 = ax - ad * x0, ay - ad * x1, az - ad * x2
+        i0 = integ[j, 3] + acc_ki * (an0 - am0) * dt
+        i1 = integ[j, 4] + acc_ki * (an1 - am1) * dt
+        i2 = integ[j, 5] + acc_ki * (an2 - am2) * dt
+        idx = i0 * x0 + i1 * x1 + i2 * x2
+        i0, i1, i2 = i0 - idx * x0, i1 - idx * x1, i2 - idx * x2
+        i0, i1, i2 = _clip(i0, -acc_i_max, acc_i_max), _clip(i1, -acc_i_max, acc_i_max), _clip(i2, -acc_i_max, acc_i_max)
+        integ[j, 3], integ[j, 4], integ[j, 5] = i0, i1, i2
+        an0, an1, an2 = an0 + i0, an1 + i1, an2 + i2
+        gx = g0 * x2  # grav . x with grav = (0, 0, g)
+        fn0 = an0 - (0.0 - gx * x0)
+        fn1 = an1 - (0.0 - gx * x1)
+        fn2 = an2 - (g0 - gx * x2)
+        zd = bz0 * x0 + bz1 * x1 + bz2 * x2
+        l0, l1, l2 = -(bz0 - zd * x0), -(bz1 - zd * x1), -(bz2 - zd * x2)
+        ln = max(math.sqrt(l0 * l0 + l1 * l1 + l2 * l2), 1e-9)
+        l0, l1, l2 = l0 / ln, l1 / ln, l2 / ln
+        fnn = math.sqrt(fn0 * fn0 + fn1 * fn1 + fn2 * fn2)
+        fden = max(fnn, 1e-9)
+        f0, f1, f2 = fn0 / fden, fn1 / fden, fn2 / fden
+        c0, c1, c2 = l1 * f2 - l2 * f1, l2 * f0 - l0 * f2, l0 * f1 - l1 * f0
+        d_bank = math.atan2(x0 * c0 + x1 * c1 + x2 * c2, l0 * f0 + l1 * f1 + l2 * f2)
+        if not fnn > 1e-6:
+            d_bank = 0.0
+        phi = math.atan2(by2, bz2)
+        phi_cmd = _clip(phi + d_bank, -lims[j, 0], lims[j, 0])
+        p_cmd = _clip(bank_kp * (phi_cmd - phi), -p_max, p_max)
+        vd = max(V, 1.0)
+        w0, w1, w2 = (x1 * an2 - x2 * an1) / vd, (x2 * an0 - x0 * an2) / vd, (x0 * an1 - x1 * an0) / vd
+        p_ff = w0 * bx0 + w1 * bx1 + w2 * bx2
+        q_ref = w0 * by0 + w1 * by1 + w2 * by2
+        r_ref = w0 * bz0 + w1 * bz1 + w2 * bz2
+        p, q, r = raw[j, c_pqr], raw[j, c_pqr + 1], raw[j, c_pqr + 2]
+        p_err = p_cmd + p_ff - p
+        ail, integ[j, 0] = _pi(p_err, integ[j, 0], p_kp, p_ki, dt, -1.0 - trims[j, 0], 1.0 - trims[j, 0], 0.0)
+        n_cmd = _clip((fn0 * l0 + fn1 * l1 + fn2 * l2) / g0, 0.0, lims[j, 1])
+        nz = raw[j, c_nz]
+        if raw[j, c_alpha] > lims[j, 2]:
+            n_cmd = min(n_cmd, nz)
+        n_err = n_cmd - nz
+        ele, integ[j, 1] = _pi(-n_err, integ[j, 1], n_kp, n_ki, dt, -1.0 - trims[j, 1], 1.0 - trims[j, 1], q_kd * (q - q_ref))
+        rud = _clip(-beta_kp * raw[j, c_beta] + r_kd * (r - r_ref), -1.0 - trims[j, 2], 1.0 - trims[j, 2])
+        ff = trims[j, 3] + thr_climb_ff * (-x2)
+        thr, integ[j, 2] = _pi(cmd[j, 3] - V, integ[j, 2], thr_kp, thr_ki, dt, 0.0, 1.0, ff)
+        surf[j, 0], surf[j, 1], surf[j, 2], surf[j, 3] = ail, ele, rud, thr
+
+
+@njit(cache=True)
+def path_frame_update(raw, c_v, v_prev, a_est, R_path, wx, h, tau):
+    """After an FDM step: filtered acceleration, and the path frame carried onto the new velocity, rolled by ``wx h``."""
+    k_f = h / (tau + h)
+    for j in range(raw.shape[0]):
+        vx, vy, vz = raw[j, c_v] * FT, raw[j, c_v + 1] * FT, raw[j, c_v + 2] * FT
+        a_est[j, 0] += k_f * ((vx - v_prev[j, 0]) / h - a_est[j, 0])
+        a_est[j, 1] += k_f * ((vy - v_prev[j, 1]) / h - a_est[j, 1])
+        a_est[j, 2] += k_f * ((vz - v_prev[j, 2]) / h - a_est[j, 2])
+        v_prev[j, 0], v_prev[j, 1], v_prev[j, 2] = vx, vy, vz
+        vn = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-9)
+        n0, n1, n2 = vx / vn, vy / vn, vz / vn
+        o0, o1, o2 = R_path[j, 0, 0], R_path[j, 1, 0], R_path[j, 2, 0]
+        y0, y1, y2 = R_path[j, 0, 1], R_path[j, 1, 1], R_path[j, 2, 1]
+        # minimal rotation o -> n applied to y (Rodrigues)
+        k0, k1, k2 = o1 * n2 - o2 * n1, o2 * n0 - o0 * n2, o0 * n1 - o1 * n0
+        s = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+        if s > 1e-15:
+            c = o0 * n0 + o1 * n1 + o2 * n2
+            k0, k1, k2 = k0 / s, k1 / s, k2 / s
+            ang = math.atan2(s, c)
+            ca, sa = math.cos(ang), math.sin(ang)
+            kv = k0 * y0 + k1 * y1 + k2 * y2
+            cx0, cx1, cx2 = k1 * y2 - k2 * y1, k2 * y0 - k0 * y2, k0 * y1 - k1 * y0
+            y0, y1, y2 = (y0 * ca + cx0 * sa + k0 * kv * (1 - ca), y1 * ca + cx1 * sa + k1 * kv * (1 - ca),
+                          y2 * ca + cx2 * sa + k2 * kv * (1 - ca))
+        roll = wx[j] * h
+        zz0, zz1, zz2 = n1 * y2 - n2 * y1, n2 * y0 - n0 * y2, n0 * y1 - n1 * y0
+        cr, sr = math.cos(roll), math.sin(roll)
+        y0, y1, y2 = cr * y0 + sr * zz0, cr * y1 + sr * zz1, cr * y2 + sr * zz2
+        yd = y0 * n0 + y1 * n1 + y2 * n2
+        y0, y1, y2 = y0 - yd * n0, y1 - yd * n1, y2 - yd * n2
+        yn = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        y0, y1, y2 = y0 / yn, y1 / yn, y2 / yn
+        R_path[j, 0, 0], R_path[j, 1, 0], R_path[j, 2, 0] = n0, n1, n2
+        R_path[j, 0, 1], R_path[j, 1, 1], R_path[j, 2, 1] = y0, y1, y2
+        R_path[j, 0, 2] = n1 * y2 - n2 * y1
+        R_path[j, 1, 2] = n2 * y0 - n0 * y2
+        R_path[j, 2, 2] = n0 * y1 - n1 * y0

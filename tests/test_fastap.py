@@ -1,0 +1,106 @@
+"""The compiled path inner loop and path-frame update agree with the numpy reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from fwformation import fastap  # noqa: E402
+from fwformation.airframe import find_airframe  # noqa: E402
+from fwformation.autopilot import Measurement, PathAutopilot  # noqa: E402
+from fwformation.backends.jsbsim import _ALPHA, _BETA, _NZ, _P, _PHI, _READ, _VN, path_frame_update  # noqa: E402
+from fwformation.frames import euler_to_R  # noqa: E402
+from fwformation.lie import so3_exp  # noqa: E402
+
+FT = 0.3048
+
+
+def _random_state(rng, m):
+    raw = np.zeros((m, len(_READ)))
+    raw[:, _VN:_VN + 3] = (rng.normal(size=(m, 3)) * [3, 3, 1] + [20, 10, -1]) / FT
+    raw[:, _PHI:_PHI + 3] = rng.normal(size=(m, 3)) * [0.4, 0.1, 2.0]
+    raw[:, _P:_P + 3] = rng.normal(size=(m, 3)) * 0.2
+    raw[:, _ALPHA] = rng.uniform(-0.05, 0.3, m)  # some above the operating limit 0.25
+    raw[:, _BETA] = rng.normal(size=m) * 0.05
+    raw[:, _NZ] = rng.uniform(0.5, 1.8, m)
+    return raw
+
+
+def _path_frames(rng, raw):
+    v = raw[:, _VN:_VN + 3] * FT
+    x = v / np.linalg.norm(v, axis=1, keepdims=True)
+    y = rng.normal(size=x.shape)
+    y -= np.sum(y * x, axis=1, keepdims=True) * x
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+
+def test_path_autopilot_kernel_matches_numpy_over_many_steps():
+    rng = np.random.default_rng(5)
+    m, h = 4, 0.01
+    af = find_airframe("aerosonde")
+    trims = {"roll": rng.normal(size=m) * 0.01, "pitch": rng.uniform(-0.5, 0, m),
+             "yaw": rng.normal(size=m) * 0.01, "throttle": rng.uniform(0.1, 0.6, m)}
+    ref = PathAutopilot([af.gains] * m, [af.limits] * m, trims, h)
+    gains, lims, tr, integ = fastap.pack_gains(ref)
+    surf = np.zeros((m, 4))
+    for step in range(60):
+        raw = _random_state(rng, m)
+        R_path = _path_frames(rng, raw)
+        a_est = rng.normal(size=(m, 3)) * 2
+        cmd = np.zeros((m, 6))
+        cmd[:, :3] = rng.normal(size=(m, 3)) * [0.1, 0.2, 0.3]
+        cmd[:, 3] = rng.uniform(15, 30, m)
+        meas = Measurement(v_ned=raw[:, _VN:_VN + 3] * FT, a_ned=a_est, R_body=euler_to_R(raw[:, _PHI], raw[:, _PHI + 1], raw[:, _PHI + 2]),
+                           pqr=raw[:, _P:_P + 3], airspeed=np.linalg.norm(raw[:, _VN:_VN + 3] * FT, axis=1),
+                           alpha=raw[:, _ALPHA], beta=raw[:, _BETA], nz=raw[:, _NZ])
+        sc, _ = ref.update(meas, R_path, cmd[:, :3], cmd[:, 3])
+        fastap.path_autopilot(raw, _VN, _PHI, _P, _ALPHA, _BETA, _NZ, a_est, R_path, cmd, gains, lims, tr, integ, h, surf)
+        expect = np.stack([sc.aileron, sc.elevator, sc.rudder, sc.throttle], axis=1)
+        assert surf == pytest.approx(expect, abs=1e-12), step
+        assert integ[:, 0] == pytest.approx(ref.i_p, abs=1e-12)
+        assert integ[:, 1] == pytest.approx(ref.i_n, abs=1e-12)
+        assert integ[:, 2] == pytest.approx(ref.i_thr, abs=1e-12)
+        assert integ[:, 3:] == pytest.approx(ref.i_acc, abs=1e-12)
+    # the saturations and anti-windup were exercised, not only the linear range
+    assert np.any(np.abs(surf[:, 3] - 0.5) > 0.49) or np.any(np.abs(surf[:, :3]) > 0.5)
+
+
+def test_path_frame_update_kernel_matches_numpy():
+    rng = np.random.default_rng(9)
+    m, h = 5, 0.01
+    raw = _random_state(rng, m)
+    R0 = _path_frames(rng, raw)
+    # the velocity turns a little between FDM steps, as it does in flight
+    v_prev = (raw[:, _VN:_VN + 3] * FT) @ so3_exp(np.array([0.0, 0.0, 0.01])).T
+    a0 = rng.normal(size=(m, 3))
+    wx = rng.normal(size=m) * 0.3
+    Ra, va, aa = R0.copy(), v_prev.copy(), a0.copy()
+    path_frame_update(raw[:, _VN:_VN + 3] * FT, va, aa, Ra, wx, h)
+    Rb, vb, ab = R0.copy(), v_prev.copy(), a0.copy()
+    fastap.path_frame_update(raw, _VN, vb, ab, Rb, wx, h, 0.05)
+    assert Rb == pytest.approx(Ra, abs=1e-12)
+    assert vb == pytest.approx(va, abs=1e-12) and ab == pytest.approx(aa, abs=1e-12)
+    # a proper rotation with x on the new velocity
+    assert np.linalg.det(Rb) == pytest.approx(np.ones(m), abs=1e-12)
+    v = raw[:, _VN:_VN + 3] * FT
+    assert Rb[:, :, 0] == pytest.approx(v / np.linalg.norm(v, axis=1, keepdims=True), abs=1e-12)
+
+
+def test_compiled_and_numpy_backends_fly_the_same(tmp_path):
+    pytest.importorskip("jsbsim")
+    from fwformation.backends.jsbsim import JSBSimBackend
+    from fwformation.scenario import load_scenario
+    from fwformation.sim import simulate
+
+    from helpers import write
+    from test_jsbsim import THREE
+
+    scn = load_scenario(write(tmp_path, THREE)).with_duration(3.0)
+    a = simulate(scn, JSBSimBackend(use_compiled=False))
+    b = simulate(scn, JSBSimBackend(use_compiled=True))
+    assert a.status == b.status == "ok"
+    assert b.g == pytest.approx(a.g, abs=1e-6)
+    assert b.extras["cmd_elevator"] == pytest.approx(a.extras["cmd_elevator"], abs=1e-9)
