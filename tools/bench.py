@@ -504,6 +504,9 @@ def print_report(res: dict) -> None:
     print(f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), {m['platform']}")
     print(f"         Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, jsbsim {m['jsbsim']}"
           f"; load average at start {', '.join(f'{x:.2f}' for x in m['load_average'] or [])}")
+    end = m.get("load_average_end")
+    if end:
+        print(f"         load average at end {', '.join(f'{x:.2f}' for x in end)} (on {m['cores_usable']} usable cores)")
     print(f"every time: median of {R} runs after a warm-up (Numba compile excluded); ratios from this run")
     print()
     if "kinematic" in res:
@@ -579,19 +582,29 @@ def main(argv=None) -> int:
     quick = args.quick
     R = args.repeats or (2 if quick else 5)
     res: dict = {"machine": machine(), "config": {"quick": quick, "repeats": R, "argv": sys.argv[1:]}}
-    if "kinematic" not in args.skip:
-        sizes = (10, 30) if quick else (10, 100, 1000)
-        steps_of = (lambda n: 201) if quick else (lambda n: {10: 3000, 100: 1000}.get(n, 500))
-        res["kinematic"] = bench_kinematic(sizes, steps_of, R)
-    if "paper" not in args.skip:
-        res["paper_10_table1"] = bench_paper10(R, quick)
-    if "cli" not in args.skip:
-        res["cli"] = bench_cli(2 if quick else 5)
-    if "memory" not in args.skip:
-        res["memory"] = bench_memory(50 if quick else 1000, 10 if quick else 100)
-    if "jsbsim" not in args.skip:
-        res["jsbsim"] = bench_jsbsim((1, 2) if quick else (1, 5, 10, 20), 24 if quick else 600, R,
-                                     0.5 if quick else 5.0)
+    errors: dict = {}
+
+    def section(key, name, fn):
+        """Run one section; a failure is recorded (and makes the exit status 1), the rest still runs."""
+        if name in args.skip:
+            return
+        try:
+            res[key] = fn()
+        except Exception as exc:  # report and go on: one broken section must not hide the others
+            errors[key] = f"{type(exc).__name__}: {exc}"
+            print(f"bench: section {key} failed: {errors[key]}", file=sys.stderr)
+
+    sizes = (10, 30) if quick else (10, 100, 1000)
+    steps_of = (lambda n: 201) if quick else (lambda n: {10: 3000, 100: 1000}.get(n, 500))
+    section("kinematic", "kinematic", lambda: bench_kinematic(sizes, steps_of, R))
+    section("paper_10_table1", "paper", lambda: bench_paper10(R, quick))
+    section("cli", "cli", lambda: bench_cli(2 if quick else 5))
+    section("memory", "memory", lambda: bench_memory(50 if quick else 1000, 10 if quick else 100))
+    section("jsbsim", "jsbsim", lambda: bench_jsbsim((1, 2) if quick else (1, 5, 10, 20), 24 if quick else 600, R,
+                                                     0.5 if quick else 5.0))
+    res["machine"]["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    if errors:
+        res["errors"] = errors
     t = {}
     if "kinematic" in res:
         big = max(res["kinematic"], key=lambda r: r["n"])
@@ -607,9 +620,11 @@ def main(argv=None) -> int:
                                       "value": r10[0]["cosim_over_bare"] if r10 else None}
     res["targets"] = t
     print_report(res)
+    for key, msg in errors.items():
+        print(f"{key}: FAILED: {msg}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
-    return 0
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":
