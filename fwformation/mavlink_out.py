@@ -167,6 +167,7 @@ def parse_url(text: str) -> LinkUrl:
 def link_urls(urls, n: int, profile: str, stride: int | None = None) -> list:
     """The n vehicles' links: explicit URLs (one each), one URL plus a stride, or the profile's defaults."""
     urls = list(urls or [])
+    parsed = [parse_url(u) for u in urls]  # a malformed URL is the first thing to say
     if stride is not None and stride < 1:
         raise MavlinkError(f"--mavlink-stride: must be >= 1, got {stride}")
     if not urls:
@@ -174,7 +175,7 @@ def link_urls(urls, n: int, profile: str, stride: int | None = None) -> list:
         k = stride or k
         out = [LinkUrl(scheme, host, base + k * i) for i in range(n)]
     elif len(urls) == 1 and (stride is not None or n == 1):
-        u = parse_url(urls[0])
+        u = parsed[0]
         out = [u.with_port(u.port + (stride or 0) * i) for i in range(n)]
     else:
         if stride is not None:
@@ -182,7 +183,7 @@ def link_urls(urls, n: int, profile: str, stride: int | None = None) -> list:
         if len(urls) != n:
             raise MavlinkError(f"--mavlink: {len(urls)} URL(s) for {n} vehicles; give one per agent (in agent order), "
                                "or one URL and --mavlink-stride K")
-        out = [parse_url(u) for u in urls]
+        out = parsed
     if out and out[-1].port > 65535:
         raise MavlinkError(f"--mavlink-stride: vehicle {n - 1} would get port {out[-1].port} > 65535")
     seen = {}
@@ -344,7 +345,7 @@ class VehicleLink:
         self.sysid = sysid
         self.sysid_given = sysid is not None
         self.target_component = 1
-        self.conn = open_link(url, sysid or 1)
+        self.conn = open_link(url, sysid or index + 1)  # until one is adopted, heartbeats carry the fallback id
         self.peer_heartbeat_wall = None  # last autopilot heartbeat heard (wall time)
         self.peer_heartbeat = None
         self.peer_lost_warned = False

@@ -1,0 +1,389 @@
+"""MAVLink output (`fwformation run --mavlink`): fields, rates, heartbeats, ids, profiles, takeover, errors.
+
+Everything is on loopback, on ports the kernel picks (bind to port 0), and
+every wait is bounded. The decoder is pymavlink's (a `udpin` listener in the
+test); `test_mavsdk_decodes_the_same_setpoints` decodes the same stream a
+second time with MAVSDK's own C++ parser (the `mavsdk` wheel, >= 4: libcmavsdk
+in-process through ctypes, its MavlinkDirect plugin; no mavsdk_server
+binary), and is skipped where that wheel is not installed (`pip install
+".[test,mavsdk]"`). MAVSDK delivers only messages addressed to its own
+system id (or to all), so there it is configured as the vehicle's autopilot
+(system 5, component 1).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from fwformation import cli  # noqa: E402
+from fwformation.frames import R_to_euler, euler_to_R  # noqa: E402
+from fwformation.mavlink_out import (  # noqa: E402
+    MavlinkError, euler_to_quat, link_urls, parse_sysids, parse_url, quat_to_R, time_boot_ms)
+
+from helpers import SMALL, write  # noqa: E402
+
+f32 = lambda x: float(np.float32(x))  # noqa: E731
+
+
+def same_f32(decoded, csv_text):
+    """A decoded float32 equals the CSV's number rounded to float32 (one float32 ulp: the CSV has 9 digits)."""
+    want = np.float32(float(csv_text))
+    return abs(float(decoded) - float(want)) <= float(np.spacing(abs(want)))
+
+
+class Listener:
+    """A pymavlink udpin socket on a free loopback port, drained into a list with arrival times."""
+
+    def __init__(self):
+        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0")
+        self.port = self.conn.port.getsockname()[1]
+        self.url = f"udpout:127.0.0.1:{self.port}"
+        self.msgs = []
+
+    def drain(self):
+        while True:
+            m = self.conn.recv_match(blocking=False)
+            if m is None:
+                return
+            if m.get_type() != "BAD_DATA":
+                self.msgs.append((time.monotonic(), m))
+
+    def of(self, mtype):
+        return [(w, m) for w, m in self.msgs if m.get_type() == mtype]
+
+    def close(self):
+        self.conn.close()
+
+
+def run_threaded(argv, listeners, timeout=40.0, while_running=None):
+    """cli.main in a thread while the listeners drain; returns the exit code (bounded by timeout)."""
+    res = {}
+    th = threading.Thread(target=lambda: res.setdefault("code", cli.main([str(a) for a in argv])), daemon=True)
+    th.start()
+    t_end = time.monotonic() + timeout
+    while th.is_alive() and time.monotonic() < t_end:
+        for ls in listeners:
+            ls.drain()
+        if while_running:
+            while_running()
+        time.sleep(0.001)
+    th.join(0.1)
+    assert not th.is_alive(), "the run did not end in time"
+    time.sleep(0.05)
+    for ls in listeners:
+        ls.drain()
+    return res["code"]
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture
+def listeners():
+    ls = [Listener() for _ in range(3)]
+    yield ls
+    for x in ls:
+        x.close()
+
+
+# ------------------------------------------------------------------ pure functions
+def test_urls_defaults_stride_and_refusals():
+    assert [str(u) for u in link_urls([], 3, "px4")] == [f"udpin:127.0.0.1:{14540 + i}" for i in range(3)]
+    assert [str(u) for u in link_urls([], 2, "ardupilot")] == ["udpin:127.0.0.1:14550", "udpin:127.0.0.1:14560"]
+    assert [str(u) for u in link_urls(["udpout:127.0.0.1:14600"], 3, "px4", 10)] == [
+        "udpout:127.0.0.1:14600", "udpout:127.0.0.1:14610", "udpout:127.0.0.1:14620"]
+    assert str(parse_url("udp:127.0.0.1:5")) == "udpin:127.0.0.1:5"
+    for bad, why in [("udpbcast:255.255.255.255:14550", "broadcast"), ("udpout:255.255.255.255:1", "broadcast"),
+                     ("udpout:224.0.0.1:14550", "multicast"), ("serial:/dev/ttyS0:57600", "unknown scheme"),
+                     ("udpout:127.0.0.1", "not a link URL"), ("udpout:127.0.0.1:99999", "outside"),
+                     ("udpout:127.0.0.1:x", "not a number"), ("udpout:0.0.0.0:14550", "cannot send")]:
+        with pytest.raises(MavlinkError, match=why):
+            parse_url(bad)
+    with pytest.raises(MavlinkError, match="2 URL"):
+        link_urls(["udpout:127.0.0.1:1", "udpout:127.0.0.1:2"], 3, "px4")
+    with pytest.raises(MavlinkError, match="share the link"):
+        link_urls(["udpout:127.0.0.1:1", "udpout:127.0.0.1:1"], 2, "px4")
+    assert parse_sysids("4", 3) == [4, 5, 6] and parse_sysids("9,3,7", 3) == [9, 3, 7] and parse_sysids(None, 3) is None
+    for bad in ("0", "1,2", "a", "255", "3,3,4"):
+        with pytest.raises(MavlinkError):
+            parse_sysids(bad, 3)
+
+
+def test_quaternions_and_time_boot_ms():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        e = rng.uniform([-3, -1.5, -3], [3, 1.5, 3])
+        q = euler_to_quat(*e)
+        assert np.linalg.norm(q) == pytest.approx(1.0)
+        assert quat_to_R(q) == pytest.approx(euler_to_R(*e), abs=1e-12)
+    assert time_boot_ms(1.2345) == 1234 or time_boot_ms(1.2345) == 1235
+    assert time_boot_ms(2**32 / 1000 + 0.5) == 500
+
+
+# ------------------------------------------------------------------ px4 profile
+def test_px4_setpoints_equal_the_csv_commands(tmp_path, capsys, listeners):
+    out = tmp_path / "o"
+    argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--mavlink-sysid", "7,3,12"]
+    for ls in listeners:
+        argv += ["--mavlink", ls.url]
+    code = run_threaded(argv, listeners)
+    err = capsys.readouterr().err
+    assert code == 0, err
+    rows = read_csv(out / "kinematic.csv")
+    sent = read_csv(out / "setpoints.csv")
+    s = json.loads((out / "summary.json").read_text())
+    assert [ln["system_id"] for ln in s["mavlink"]["links"]] == [7, 3, 12]
+    for ls, agent, sysid in zip(listeners, ("L", "F1", "F2"), (7, 3, 12)):
+        sats = [m for _, m in ls.of("SET_ATTITUDE_TARGET")]
+        want = [r for r in rows if r["agent"] == agent]
+        assert len(sats) == len(want) == 101  # 50 Hz = every step of dt 0.02 over 2 s, t = 0 included
+        thrust = {int(r["time_boot_ms"]): r["thrust"] for r in sent if r["agent"] == agent}
+        for m, r in zip(sats, want):
+            assert m.get_srcSystem() == sysid and m.get_srcComponent() == 191
+            assert m.target_system == sysid and m.target_component == 1
+            assert m.type_mask == 0x80
+            assert m.time_boot_ms == round(float(r["t"]) * 1000)
+            assert same_f32(m.body_roll_rate, r["cmd_wx"]) and same_f32(m.body_pitch_rate, r["cmd_wy"])
+            assert same_f32(m.body_yaw_rate, r["cmd_wz"])
+            assert same_f32(m.thrust, thrust[m.time_boot_ms]) and 0.0 <= m.thrust <= 1.0
+        hbs = [m for _, m in ls.of("HEARTBEAT")]
+        assert hbs and all(m.type == 18 and m.autopilot == 8 and m.get_srcSystem() == sysid for m in hbs)
+
+
+def test_realtime_rate_and_one_heartbeat_a_second(tmp_path, capsys, listeners):
+    out = tmp_path / "o"
+    argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--duration", "3", "--realtime",
+            "--mavlink-rate", "25", "--mavlink-sysid", "2"]
+    for ls in listeners:
+        argv += ["--mavlink", ls.url]
+    t0 = time.monotonic()
+    code = run_threaded(argv, listeners)
+    assert code == 0, capsys.readouterr().err
+    assert time.monotonic() - t0 >= 3.0  # paced to the wall clock
+    for k, ls in enumerate(listeners):
+        sats = ls.of("SET_ATTITUDE_TARGET")
+        assert {m.get_srcSystem() for _, m in sats} == {2 + k}
+        wall = np.array([w for w, _ in sats])
+        rate = (len(wall) - 1) / (wall[-1] - wall[0])
+        assert rate == pytest.approx(25.0, rel=0.10), rate
+        assert len(sats) == pytest.approx(76, abs=1)  # t = 0, 0.04, ..., 3.0
+        hb = np.array([w for w, _ in ls.of("HEARTBEAT")])
+        assert len(hb) == 4  # t = 0, 1, 2, 3
+        assert np.diff(hb) == pytest.approx([1.0, 1.0, 1.0], abs=0.1)
+
+
+# ------------------------------------------------------------------ ardupilot profile
+def test_ardupilot_profile_masks_attitude_and_speed_commands(tmp_path, capsys, listeners):
+    out = tmp_path / "o"
+    argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--duration", "8", "--autopilot", "ardupilot",
+            "--mavlink-sysid", "1"]
+    for ls in listeners:
+        argv += ["--mavlink", ls.url]
+    code = run_threaded(argv, listeners)
+    assert code == 0, capsys.readouterr().err
+    rows = read_csv(out / "kinematic.csv")
+    for ls, agent in zip(listeners, ("L", "F1", "F2")):
+        sats = [m for _, m in ls.of("SET_ATTITUDE_TARGET")]
+        assert len(sats) == 401
+        assert {m.type_mask for m in sats} == {0x47}  # never 0x80 in this profile
+        for m in sats:
+            assert sum(c * c for c in m.q) == pytest.approx(1.0, abs=1e-6)
+            assert (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust) == (0.0, 0.0, 0.0, 0.0)
+        mine = [r for r in rows if r["agent"] == agent]
+        # the yaw in q is the present heading
+        for m, r in zip(sats[::50], mine[::50]):
+            assert R_to_euler(quat_to_R(m.q))[2] == pytest.approx(float(r["yaw"]), abs=1e-5)
+        cmds = [m for _, m in ls.of("COMMAND_LONG")]
+        assert cmds and {m.command for m in cmds} == {178}
+        for m in cmds:
+            assert m.param1 == 0 and m.param3 == -1 and m.target_system == ls.msgs[0][1].get_srcSystem()
+        sent = [r for r in read_csv(out / "setpoints.csv") if r["agent"] == agent and r["speed_cmd"] != "nan"]
+        assert len(sent) == len(cmds) and all(same_f32(m.param2, r["speed_cmd"]) for r, m in zip(sent, cmds))
+        ts = np.array([float(r["t"]) for r in sent])
+        vs = np.array([float(r["speed_cmd"]) for r in sent])
+        assert ts[0] == 0.0 and np.all(np.diff(ts) >= 0.5 - 1e-9)  # at most 2 Hz
+        assert np.all((np.abs(np.diff(vs)) > 0.2) | (np.diff(ts) >= 5.0 - 1e-9))  # only on a change (or the 5 s refresh)
+        v_csv = {round(float(r["t"]), 3): float(r["cmd_v"]) for r in mine}
+        assert all(v == pytest.approx(v_csv[round(t, 3)], abs=1e-6) for t, v in zip(ts, vs))
+    # the leader turns steadily at about 0.1 rad/s and 20 m/s: bank atan(V psi_dot / g) ~ 11.5 deg, not its frame roll
+    lead = [m for _, m in listeners[0].of("SET_ATTITUDE_TARGET")][-50:]
+    bank = np.degrees([R_to_euler(quat_to_R(m.q))[0] for m in lead])
+    assert np.all((bank > 9.0) & (bank < 14.0)), bank
+
+
+# ------------------------------------------------------------------ ids, takeover, a silent peer
+class FakeAutopilot:
+    """A pymavlink peer on a free port that answers with an autopilot HEARTBEAT (PX4, armed, not offboard)."""
+
+    def __init__(self, sysid, custom_mode=(4 << 16)):
+        self.ls = Listener()
+        self.sysid = sysid
+        self.custom_mode = custom_mode
+        self.ls.conn.mav.srcSystem = sysid
+        self.ls.conn.mav.srcComponent = 1
+        self.next = 0.0
+
+    def tick(self):
+        now = time.monotonic()
+        if self.ls.msgs and now >= self.next:  # once it has heard us, like PX4 on its offboard link
+            self.ls.conn.mav.heartbeat_send(1, 12, 128 | 1, self.custom_mode, 4)
+            self.next = now + 0.2
+        for _, m in self.ls.msgs[-5:]:
+            if m.get_type() == "COMMAND_LONG" and m.command == 176:
+                self.custom_mode = int(m.param2) << 16
+
+
+def test_sysid_adopted_from_the_heartbeat_and_takeover_after_one_second(tmp_path, capsys):
+    peers = [FakeAutopilot(40 + k) for k in range(3)]
+    out = tmp_path / "o"
+    argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--realtime", "--mavlink-takeover"]
+    for p in peers:
+        argv += ["--mavlink", p.ls.url]
+    code = run_threaded(argv, [p.ls for p in peers], while_running=lambda: [p.tick() for p in peers])
+    assert code == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert [ln["system_id"] for ln in s["mavlink"]["links"]] == [40, 41, 42]
+    for p in peers:
+        sats = [(w, m) for w, m in p.ls.of("SET_ATTITUDE_TARGET")]
+        assert {m.get_srcSystem() for _, m in sats} == {p.sysid} and {m.target_system for _, m in sats} == {p.sysid}
+        modes = [(w, m) for w, m in p.ls.of("COMMAND_LONG") if m.command == 176]
+        assert len(modes) == 1, "one request, confirmed by the heartbeat"
+        w, m = modes[0]
+        assert m.param1 == 1 and m.param2 == 6  # custom mode enabled, PX4 OFFBOARD
+        assert w - sats[0][0] >= 0.95  # after the stream has run for a second
+        assert not [m for _, m in p.ls.of("COMMAND_LONG") if m.command == 400]  # armed already: no arming
+        p.ls.close()
+
+
+def test_no_takeover_without_the_flag_and_a_silent_peer_is_a_warning(tmp_path, capsys, caplog, listeners):
+    out = tmp_path / "o"
+    argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--duration", "1", "--mavlink-timeout", "1"]
+    for ls in listeners:
+        argv += ["--mavlink", ls.url]
+    t0 = time.monotonic()
+    code = run_threaded(argv, listeners)
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert time.monotonic() - t0 < 10
+    assert "no autopilot HEARTBEAT within 1 s; using system id 1" in err + caplog.text  # a warning on stderr
+    for k, ls in enumerate(listeners):
+        assert {m.get_srcSystem() for _, m in ls.msgs} == {k + 1}
+        assert not ls.of("COMMAND_LONG")
+
+
+# ------------------------------------------------------------------ bad input: one line, exit 2, bounded
+@pytest.mark.parametrize("extra, msg", [
+    (["--mavlink", "udpout:127.0.0.1"], "not a link URL"),
+    (["--mavlink", "udpbcast:255.255.255.255:14550"], "broadcast"),
+    (["--mavlink", "udpout:127.0.0.1:1", "--mavlink", "udpout:127.0.0.1:2"], "2 URL(s) for 3 vehicles"),
+    (["--mavlink", "udpout:127.0.0.1:1", "--mavlink-stride", "0"], "--mavlink-stride: must be >= 1"),
+    (["--mavlink", "udpout:no-such-host.invalid:1", "--mavlink-stride", "1"], "unknown host"),
+    (["--mavlink", "--mavlink-rate", "100"], "above the control rate 1/dt = 50 Hz"),
+    (["--mavlink", "--mavlink-takeover"], "--mavlink-takeover: needs --realtime"),
+    (["--mavlink-sysid", "3"], "need --mavlink"),
+    (["--backend", "both", "--mavlink"], "streams one run"),
+])
+def test_bad_mavlink_input_exits_2(tmp_path, capsys, extra, msg):
+    text = SMALL + "backend: {fdm_hz: 100}\n"  # jsbsim-valid, for --backend both
+    code = cli.main([str(a) for a in ["run", write(tmp_path, text), "--out", tmp_path / "o", "--no-plots", *extra]])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("error: ") and msg in err and err.count("\n") == 1, err
+
+
+def test_busy_port_exits_2(tmp_path, capsys):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    try:
+        port = s.getsockname()[1]
+        code = cli.main([str(a) for a in ["run", write(tmp_path, SMALL), "--out", tmp_path / "o", "--no-plots",
+                                          "--mavlink", f"udpin:127.0.0.1:{port}", "--mavlink-stride", "1"]])
+    finally:
+        s.close()
+    err = capsys.readouterr().err
+    assert code == 2 and f"error: udpin:127.0.0.1:{port}: UDP port {port} is already in use" in err, err
+
+
+def test_backend_mavlink_without_vehicles_exits_2_in_bounded_time(tmp_path, capsys, listeners):
+    argv = ["run", write(tmp_path, SMALL), "--out", tmp_path / "o", "--no-plots", "--backend", "mavlink",
+            "--mavlink-timeout", "1.5"]
+    for ls in listeners:
+        argv += ["--mavlink", ls.url]  # they listen but never answer
+    t0 = time.monotonic()
+    code = cli.main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert time.monotonic() - t0 < 8
+    assert err.startswith(f"error: --mavlink {listeners[0].url} (L): no HEARTBEAT / LOCAL_POSITION_NED / ATTITUDE_QUATERNION "
+                          "from the vehicle within 1.5 s (and 2 more vehicles)"), err
+    for ls in listeners:  # it did try: our heartbeats reached them
+        ls.drain()
+        assert ls.of("HEARTBEAT")
+
+
+def test_vehicle_bad_input_exits_2(capsys):
+    for argv, msg in [(["vehicle", "--url", "udpbcast:255.255.255.255:1"], "broadcast"),
+                      (["vehicle", "--url", "udpin:127.0.0.1:1", "--sysid", "300"], "--sysid: 300"),
+                      (["vehicle", "--url", "udpin:127.0.0.1:1", "--position", "0,0,-2"], "above the ground"),
+                      (["vehicle", "--url", "udpin:127.0.0.1:1", "--aircraft", "concorde9"], "unknown airframe"),
+                      (["vehicle", "--url", "udpin:127.0.0.1:1", "--scenario", "paper_5_helix", "--agent", "Z"], "--agent")]:
+        code = cli.main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("error: ") and msg in err, err
+
+
+# ------------------------------------------------------------------ a second decoder: MAVSDK's own parser
+def test_mavsdk_decodes_the_same_setpoints(tmp_path, capsys):
+    mavsdk = pytest.importorskip("mavsdk", minversion="4")
+    from mavsdk.plugins.mavlink_direct import MavlinkDirect
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    # MAVSDK delivers only what is addressed to it (or to all): it plays the vehicle's autopilot, system 5 component 1
+    cfg = mavsdk.Configuration.create_manual(5, 1, False)
+    sdk = mavsdk.Mavsdk(cfg)
+    got = []
+    try:
+        res = sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        assert res == mavsdk.ConnectionResult.SUCCESS, res
+        out = tmp_path / "o"
+        argv = ["run", write(tmp_path, SMALL.replace("duration: 2.0", "duration: 4.0")), "--out", out, "--no-plots",
+                "--realtime", "--mavlink-sysid", "5", "--mavlink", f"udpout:127.0.0.1:{port}", "--mavlink-stride", "1000"]
+        direct = {}
+
+        def attach():
+            if direct or not sdk.get_systems():
+                return
+            for system in sdk.get_systems():
+                if system.get_system_id() == 5:
+                    d = MavlinkDirect(system)
+                    d.subscribe_message("SET_ATTITUDE_TARGET", lambda m, _ud: got.append(json.loads(m.fields_json)))
+                    direct["d"] = d
+
+        code = run_threaded(argv, [], while_running=attach)
+        assert code == 0, capsys.readouterr().err
+    finally:
+        sdk.destroy()
+    assert len(got) > 50, "MAVSDK saw the system and decoded its setpoints"
+    rows = {round(float(r["t"]) * 1000): r for r in read_csv(out / "kinematic.csv") if r["agent"] == "L"}
+    for f in got:
+        r = rows[int(f["time_boot_ms"])]
+        assert int(f["type_mask"]) == 0x80 and int(f["target_system"]) == 5
+        assert same_f32(f["body_roll_rate"], r["cmd_wx"]) and same_f32(f["body_yaw_rate"], r["cmd_wz"])
+        assert math.isfinite(float(f["thrust"]))
