@@ -92,10 +92,19 @@ def test_swarm_generator_is_a_valid_feasible_scenario():
         sys.path.remove(str(TOOL.parent))
     from fwformation.formation import check_scenario
 
-    for n in (1, 10, 57):
+    from fwformation.backends import get_backend
+    from fwformation.sim import simulate
+
+    for n in (1, 10, 57, 1000):
         scn = swarm_scenario(n, duration=1.0)
         assert scn.dag.n == n
         if n >= 10:
             assert any(len(p) == 2 for p in scn.dag.parents)  # some two-parent nodes
-            assert len(scn.dag.levels) > 2
-        assert check_scenario(scn).feasible
+            assert 2 < len(scn.dag.levels) <= 7  # shallow whatever n (see swarm_dict)
+        if n < 1000:
+            assert check_scenario(scn).feasible
+    # the benchmark times a formation that flies: it converges, nothing saturates at the end
+    rec = simulate(swarm_scenario(57, duration=20.0), get_backend("kinematic"))
+    assert rec.status == "ok"
+    assert rec.pos_err_m[-1].max() < 0.01 * rec.pos_err_m[0].max()
+    assert not rec.active[-1].any()

@@ -15,11 +15,11 @@ Sections
 
 1. Kinematic: ``simulate(scn, KinematicBackend())`` (controller, exact
    integration, in-memory recording) on a generated formation of N = 10, 100,
-   1000 agents: a wedge front (two chains back from the root) with a column
-   trailing every front position and every third node of a column following
-   two parents (weights 0.5); constant-twist reference omega = (-0.01, 0,
-   0.05) rad/s, v = 20 m/s; 8 m spacing; fixed pseudo-random initial
-   errors. Agent-steps/s is the loop's: the time between the first and the
+   1000 agents (``swarm_dict``): column heads in a wedge behind the root, in
+   altitude layers, a chain of up to 5 behind the root and every head, every
+   third chain agent with two parents (weights 0.5), at most 7 DAG levels;
+   constant-twist reference omega = (-0.01, 0, 0.05) rad/s, v = 20 m/s; 8 m
+   spacing; fixed pseudo-random initial errors (~1 m, ~2 deg); it converges. Agent-steps/s is the loop's: the time between the first and the
    last call of ``simulate``'s progress callback (every 100 steps), so the
    one-off set-up (initial states, tables, recording arrays) is excluded; the
    whole call (set-up included) and the set-up alone (a 1-step call) are
@@ -72,54 +72,60 @@ JSBSIM_HZ = 120.0
 # ------------------------------------------------------------ the scenario
 def swarm_dict(n: int, duration: float = 10.0, dt: float = 0.01, spacing: float = 8.0,
                omega=(-0.01, 0.0, 0.05), v: float = 20.0, seed: int = 0,
-               leader_limits=(0.3, 15.0, 25.0), follower_limits=(0.6, 5.0, 60.0)) -> dict:
+               leader_limits=(0.3, 15.0, 25.0), follower_limits=(0.6, 5.0, 60.0), rows: int = 5) -> dict:
     """A scenario mapping (the YAML format) with ``n`` agents.
 
-    Layout: a front row of ``w`` (odd, about sqrt(n)) agents, the root in the
-    middle and two chains back from it (a wedge: each one ``spacing`` behind
-    and beside its neighbour); behind every front agent a column, each agent
-    ``spacing`` behind the one before; every third column agent (not in the
-    last column) has two parents, the one ahead and the one ahead in the next
-    column, with weight 0.5 and the offset that puts it back in its column.
+    Layout: column heads in a wedge behind the root (head ``(c, l)`` at
+    ``(-s|c|, s c, s l)`` in the root's body frame, ``s`` the spacing), in
+    as many altitude layers ``l`` as make the block about as tall as wide; a
+    chain of up to ``rows`` agents behind the root and every head (filled
+    row by row), each ``s`` behind the one
+    ahead; every third chain agent that has a column to its right has two
+    parents, the one ahead and the one ahead in that column (weight 0.5), with
+    the offset that puts it back in its column. The DAG is at most ``rows +
+    1`` levels deep whatever ``n``: the P-RTI finite-difference feed-forward
+    (the kinematic default) makes chains deeper than about 10 levels diverge
+    (measured: a chain of 8 converges, of 12 does not), and a benchmark should
+    time a formation that flies, not one that saturates.
     """
     if n < 1:
         raise ValueError("n must be >= 1")
-    w = max(3, int(round(math.sqrt(n))) | 1)
-    half = w // 2
     s = float(spacing)
-    grid: dict = {}  # (row, col) -> id
+    nheads = max(0, math.ceil((n - 1 - rows) / (rows + 1)))  # the root heads the centre column
+    half = max(1, math.ceil(math.sqrt(nheads + 1) / 2))
+    layers = max(0, math.ceil((nheads + 1) / (2 * half + 1) / 2))
+    heads = sorted(((c, l) for c in range(-half, half + 1) for l in range(-layers, layers + 1) if (c, l) != (0, 0)),
+                   key=lambda h: (abs(h[0]) + abs(h[1]), abs(h[1]), -h[0], h[1]))[:nheads]
     agents = [{"id": "L", "parents": []}]
-    grid[(0, 0)] = "L"
+    grid: dict = {(0, 0, 0): "L"}  # (row, c, l) -> id
     rng = random.Random(seed)  # fixed initial errors, ~1 m and ~2 deg per axis
 
-    def add(r, c, parents, offset, weights=None):
-        aid = f"A{r}_{c}"
+    def add(key, parents, offset, weights=None):
+        aid = "A{}_{}_{}".format(*key)
         err = {"position": [round(rng.gauss(0, 1.0), 3) for _ in range(3)],
                "euler_deg": [round(rng.gauss(0, 2.0), 3) for _ in range(3)]}
         a = {"id": aid, "parents": parents, "offset": offset, "initial_error": err}
         if weights:
             a["weights"] = weights
         agents.append(a)
-        grid[(r, c)] = aid
+        grid[key] = aid
 
-    cols = [0] + [c for k in range(1, half + 1) for c in (k, -k)]
-    for c in cols[1:]:  # the wedge: each front agent back and beside its inner neighbour
+    for c, l in heads:
         if len(agents) >= n:
             break
-        inner = c - 1 if c > 0 else c + 1
-        add(0, c, [grid[(0, inner)]], [-s, s if c > 0 else -s, 0.0])
-    r = 1
-    while len(agents) < n:
-        for c in range(-half, half + 1):
+        add((0, c, l), ["L"], [-s * abs(c), s * c, s * l])
+    for r in range(1, rows + 1):
+        for c, l in [(0, 0)] + heads:
             if len(agents) >= n:
                 break
-            ahead = grid[(r - 1, c)]
-            right = grid.get((r - 1, c + 1))
+            ahead = grid[(r - 1, c, l)]
+            right = grid.get((r - 1, c + 1, l))
             if right is not None and (r + c) % 3 == 0:
-                add(r, c, [ahead, right], [-s, -s / 2, 0.0], [0.5])
+                # the virtual parent is midway between the two; put the agent back in its column
+                dx = -s / 2 if c >= 0 else -1.5 * s
+                add((r, c, l), [ahead, right], [dx, -s / 2, 0.0], [0.5])
             else:
-                add(r, c, [ahead], [-s, 0.0, 0.0])
-        r += 1
+                add((r, c, l), [ahead], [-s, 0.0, 0.0])
     return {
         "name": f"bench-swarm-{n}",
         "duration": float(duration),
