@@ -164,10 +164,11 @@ def test_px4_setpoints_equal_the_csv_commands(tmp_path, capsys, listeners):
         assert hbs and all(m.type == 18 and m.autopilot == 8 and m.get_srcSystem() == sysid for m in hbs)
 
 
-def test_realtime_rate_and_one_heartbeat_a_second(tmp_path, capsys, listeners):
+@pytest.mark.parametrize("rate", [50, 25])
+def test_realtime_rate_and_one_heartbeat_a_second(tmp_path, capsys, listeners, rate):
     out = tmp_path / "o"
     argv = ["run", write(tmp_path, SMALL), "--out", out, "--no-plots", "--duration", "3", "--realtime",
-            "--mavlink-rate", "25", "--mavlink-sysid", "2"]
+            "--mavlink-rate", str(rate), "--mavlink-sysid", "2"]
     for ls in listeners:
         argv += ["--mavlink", ls.url]
     t0 = time.monotonic()
@@ -178,9 +179,9 @@ def test_realtime_rate_and_one_heartbeat_a_second(tmp_path, capsys, listeners):
         sats = ls.of("SET_ATTITUDE_TARGET")
         assert {m.get_srcSystem() for _, m in sats} == {2 + k}
         wall = np.array([w for w, _ in sats])
-        rate = (len(wall) - 1) / (wall[-1] - wall[0])
-        assert rate == pytest.approx(25.0, rel=0.10), rate
-        assert len(sats) == pytest.approx(76, abs=1)  # t = 0, 0.04, ..., 3.0
+        measured = (len(wall) - 1) / (wall[-1] - wall[0])
+        assert measured == pytest.approx(rate, rel=0.10), measured
+        assert len(sats) == pytest.approx(3 * rate + 1, abs=1)  # t = 0, 1/rate, ..., 3.0
         hb = np.array([w for w, _ in ls.of("HEARTBEAT")])
         assert len(hb) == 4  # t = 0, 1, 2, 3
         assert np.diff(hb) == pytest.approx([1.0, 1.0, 1.0], abs=0.1)
@@ -387,3 +388,28 @@ def test_mavsdk_decodes_the_same_setpoints(tmp_path, capsys):
         assert int(f["type_mask"]) == 0x80 and int(f["target_system"]) == 5
         assert same_f32(f["body_roll_rate"], r["cmd_wx"]) and same_f32(f["body_yaw_rate"], r["cmd_wz"])
         assert math.isfinite(float(f["thrust"]))
+
+
+def test_global_position_int_goes_to_the_shared_ned_frame():
+    """--mavlink-position global: lat/lon/alt through WGS-84 ECEF to NED about the shared origin (frames.py)."""
+    from types import SimpleNamespace
+
+    from fwformation.backends.mavlink import MavlinkBackend
+    from fwformation.frames import ned_to_geodetic
+
+    lat0, lon0 = math.radians(47.397742), math.radians(8.545594)
+    mav = mavutil.mavlink.MAVLink(None)
+    links = []
+    truth = np.array([[1200.0, -850.0, -150.0], [-30.0, 45.0, -95.0]])
+    for p in truth:
+        lat, lon, alt = ned_to_geodetic(p, lat0, lon0, 0.0)
+        g = mav.global_position_int_encode(0, int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7)),
+                                           int(round(alt * 1000)), 0, 2000, -150, 30, 0)
+        a = mav.attitude_quaternion_encode(0, *euler_to_quat(0.1, 0.05, -0.2), 0, 0, 0)
+        links.append(SimpleNamespace(latest={"GLOBAL_POSITION_INT": (10.0, g), "ATTITUDE_QUATERNION": (10.0, a)}))
+    be = MavlinkBackend(SimpleNamespace(links=links), position="global")
+    p, v, R, air, age = be._measure(10.0)
+    assert p == pytest.approx(truth, abs=0.02)  # 1e-7 deg and mm resolution
+    assert v == pytest.approx(np.array([[20.0, -1.5, 0.3]] * 2))
+    assert R[0] == pytest.approx(euler_to_R(0.1, 0.05, -0.2), abs=1e-6)
+    assert air == pytest.approx([np.linalg.norm([20.0, -1.5, 0.3])] * 2) and np.all(age == 0)
