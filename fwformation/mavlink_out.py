@@ -648,6 +648,8 @@ class MavlinkSession:
 
     def on_step(self, k, t, state, out) -> None:
         """``simulate``'s observer: pace (``--realtime``) and stream the commands of step k."""
+        if k == 0:  # a new run (--backend both --realtime runs two): its t = 0 is now
+            self.streamer.wall0 = None
         if not self.links:  # --realtime alone
             self.streamer.pace(float(t))
             return
