@@ -370,7 +370,7 @@ _FA_PBAR, _FA_PHI, _FA_ALPHA, _FA_VMIN, _FA_VMAX, _FA_CPHI, _FA_SPHI, _FA_LAM = 
 
 
 @njit(cache=True, error_model="numpy")
-def _step(order, ia, fa, cfg, cf, R_prev, g_ref, xi_ref, g, src, cmd, raw, active, pe, ae, R_bar):
+def _step(order, ia, fa, cfg, cf, R_prev, rates, g_ref, xi_ref, g, src, cmd, raw, active, pe, ae, R_bar):
     """One control step for every agent; returns -1, or the agent whose slot cannot move.
 
     ``cfg`` = (root, exact, prti, paper_form, have_prev) and ``cf`` = (kp, ka,
@@ -379,7 +379,7 @@ def _step(order, ia, fa, cfg, cf, R_prev, g_ref, xi_ref, g, src, cmd, raw, activ
     this step, written before its children read it). ``g_ref`` is (1, 4, 4);
     ``R_prev`` the previous step's ``R_bar``.
     """
-    root, exact, prti, paper_form, have_prev = cfg[0], cfg[1] != 0, cfg[2] != 0, cfg[3] != 0, cfg[4] != 0
+    root, exact, prti, paper_form, have_prev = cfg[0], cfg[1] != 0, cfg[2], cfg[3] != 0, cfg[4] != 0
     kp, ka, dt = cf[0], cf[1], cf[2]
     for k in order:
         if k == root:
@@ -449,11 +449,14 @@ def _step(order, ia, fa, cfg, cf, R_prev, g_ref, xi_ref, g, src, cmd, raw, activ
         for i in range(3):
             for j in range(3):
                 R_bar[k, i, j] = Rb[3 * i + j]
-        use_xb = prti and have_prev
+        # prti: 0 none (paper eq. 21), 1 finite difference of R_bar, 2 the ideal formation's slot rate
+        use_xb = (prti == 1 and have_prev) or prti == 2
         wb = _Z3
-        if use_xb:
+        if prti == 1 and have_prev:
             r = _so3_log(_mtm(_rot(R_prev, k), Rb))  # R_prev^T R_bar
             wb = (r[0] / dt, r[1] / dt, r[2] / dt)
+        elif prti == 2:
+            wb = (rates[k, 0], rates[k, 1], rates[k, 2])
         _control(RG, pG, xGw, xGv, _rot(g, k), _pos(g, k), Rb, pb, kp, ka, wb, use_xb,
                  fa[k, _FA_ALPHA], fa[k, _FA_VMIN], fa[k, _FA_VMAX], k, cmd, raw, active, pe, ae)
     return -1
@@ -502,7 +505,7 @@ class FastFormationController:
         self._ia, self._fa = ia, fa
         self.kp, self.ka = float(c.kp), float(c.ka)
         self.exact = c.virtual_parent_twist == "exact"
-        self.prti = c.prti_feedforward == "finite_difference"
+        self.prti = {"none": 0, "finite_difference": 1, "ideal": 2}[c.prti_feedforward]
         self.paper_form = c.attitude_form == "paper"
         self.dt = float(scenario.dt_s)
         self.n = n
@@ -510,10 +513,11 @@ class FastFormationController:
 
     def reset(self):
         self._R_prev = np.zeros((self.n, 3, 3))
+        self._zero_rates = np.zeros((self.n, 3))
         self._cfg = np.array([self.root, self.exact, self.prti, self.paper_form, False], dtype=np.int64)
         self._cf = np.array([self.kp, self.ka, self.dt])
 
-    def step(self, g_ref, xi_ref, g, xi_measured=None) -> ControlOutput:
+    def step(self, g_ref, xi_ref, g, xi_measured=None, slot_rates=None) -> ControlOutput:
         n = self.n
         cmd = np.empty((n, 6))
         raw = np.empty((n, 6))
@@ -522,7 +526,8 @@ class FastFormationController:
         ae = np.empty(n)
         R_bar = np.empty((n, 3, 3))
         src = cmd if xi_measured is None else _f64(xi_measured)
-        bad = _step(self.order, self._ia, self._fa, self._cfg, self._cf, self._R_prev,
+        rates = self._zero_rates if slot_rates is None else _f64(slot_rates)
+        bad = _step(self.order, self._ia, self._fa, self._cfg, self._cf, self._R_prev, rates,
                     _f64(g_ref).reshape(1, 4, 4), _f64(xi_ref), _f64(g), src, cmd, raw, active, pe, ae, R_bar)
         if bad >= 0:
             raise SimulationFault(

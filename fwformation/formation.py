@@ -29,7 +29,7 @@ from .frames import euler_to_R
 from .lie import adjoint, se3_from_rp, se3_inv, so3_log
 from .topology import convex_combination
 
-__all__ = ["ideal_formation", "initial_errors", "initial_configurations", "AgentCheck", "CheckReport", "check_scenario", "sample_times"]
+__all__ = ["ideal_formation", "ideal_slot_rates", "initial_errors", "initial_configurations", "AgentCheck", "CheckReport", "check_scenario", "sample_times"]
 
 
 def _mv(M, x):
@@ -125,6 +125,30 @@ def initial_errors(scn) -> tuple[np.ndarray, np.ndarray]:
             pos[k] += sp * z[:3]
             att[k] += sa * z[3:]
     return pos, att
+
+
+def ideal_slot_rates(scn, ks) -> np.ndarray:
+    """Each slot's angular rate ``(R_bar^T dR_bar/dt)^vee`` in the ideal formation, at steps ``ks``.
+
+    The backward difference ``log(R_bar(t_{k-1})^T R_bar(t_k)) / dt`` of the
+    ideal formation's slot attitudes (the reference's derivative, seen through
+    Theorem 1), zero at ``k = 0``. Unlike a difference of the slots the
+    controller computes from its parents' present twists, it carries no
+    feedback: it cannot feed a parent's corrections down the DAG.
+
+    Returns
+    -------
+    array, shape (len(ks), N, 3), rad/s
+    """
+    ks = np.asarray(ks, dtype=int)
+    dt = scn.dt_s
+    t_now = ks * dt
+    t_prev = np.maximum(ks - 1, 0) * dt
+    _, _, _, R_now = ideal_formation(scn, scn.reference.twist(t_now))
+    _, _, _, R_prev = ideal_formation(scn, scn.reference.twist(t_prev))
+    rates = so3_log(np.swapaxes(R_prev, -1, -2) @ R_now) / dt
+    rates[ks == 0] = 0.0
+    return rates
 
 
 def initial_configurations(scn) -> np.ndarray:

@@ -29,7 +29,7 @@ import numpy as np
 
 from .control import rti_control, saturate
 from .feasibility import feasible_attitude
-from .formation import initial_configurations
+from .formation import ideal_slot_rates, initial_configurations
 from .frames import R_to_euler
 from .lie import se3_exp, se3_from_rp, se3_inv, so3_log
 from .topology import convex_combination_twist
@@ -42,7 +42,6 @@ __all__ = [
     "ControlOutput",
     "Recording",
     "make_controller",
-    "resolve_controller",
     "simulate",
 ]
 
@@ -117,7 +116,7 @@ class FormationController:
         self.kp, self.ka = c.kp, c.ka
         self.method = c.virtual_parent_twist
         self.form = c.attitude_form
-        self.prti = c.prti_feedforward == "finite_difference"
+        self.prti = c.prti_feedforward  # none | finite_difference | ideal
         inf = np.inf
         lims = [scenario.limits_of(k) for k in range(n)]
         self.alpha = np.array([l.alpha_radps if l else inf for l in lims])
@@ -147,7 +146,7 @@ class FormationController:
     def reset(self):
         self._R_prev = None
 
-    def step(self, g_ref, xi_ref, g, xi_measured=None) -> ControlOutput:
+    def step(self, g_ref, xi_ref, g, xi_measured=None, slot_rates=None) -> ControlOutput:
         """Commands for every agent at one instant.
 
         Parameters
@@ -161,6 +160,9 @@ class FormationController:
         xi_measured : array, shape (N, 6), optional
             Measured twists to use as the parents' twists; by default each
             parent's command of this step.
+        slot_rates : array, shape (N, 3), optional
+            With ``prti_feedforward: ideal``, each slot's angular rate
+            ``(R_bar^T dR_bar/dt)^vee`` in the ideal formation now (zero if None).
         """
         n = self.n
         cmd = np.zeros((n, 6))
@@ -192,9 +194,13 @@ class FormationController:
             R_bar[idx] = Rb
             gbar = se3_from_rp(Rb, pbar)
             xi_bar = None
-            if self.prti and self._R_prev is not None:
+            if self.prti == "finite_difference" and self._R_prev is not None:
                 xi_bar = np.zeros((len(idx), 6))
                 xi_bar[:, :3] = so3_log(np.swapaxes(self._R_prev[idx], -1, -2) @ Rb) / self.dt
+            elif self.prti == "ideal":
+                xi_bar = np.zeros((len(idx), 6))
+                if slot_rates is not None:
+                    xi_bar[:, :3] = slot_rates[idx]
             u = rti_control(gG, xG, g[idx], gbar, self.kp, self.ka, xi_bar)
             raw[idx] = u
             c, a = saturate(u, (self.alpha[idx], self.vmin[idx], self.vmax[idx]))
@@ -243,18 +249,29 @@ class Recording:
         return R_to_euler(h[..., :3, :3]), h[..., :3, 3]
 
 
-def resolve_controller(scenario, backend_name: str):
-    """The scenario with ``prti_feedforward: auto`` made concrete for a backend.
+class _SlotRates:
+    """The ideal formation's slot rates for ``prti_feedforward: ideal``, computed in chunks of steps.
 
-    ``finite_difference`` on the kinematic backend, whose parents' twists are
-    exact; ``none`` elsewhere, where the parents' twists carry turbulence and
-    inner-loop noise that a difference of ``R_bar`` amplifies.
+    ``None`` rows (zero feed-forward) when the reference twist is constant: every
+    slot is then RTI and its ideal rate is zero.
     """
-    c = scenario.controller
-    if c.prti_feedforward != "auto":
-        return scenario
-    ff = "finite_difference" if backend_name == "kinematic" else "none"
-    return replace(scenario, controller=replace(c, prti_feedforward=ff))
+
+    CHUNK = 512
+
+    def __init__(self, scn):
+        self.scn = scn
+        self.constant = scn.reference.is_constant(scn.duration_s)
+        self.start = -1
+        self.table = None
+
+    def at(self, k: int):
+        if self.constant:
+            return None
+        if self.table is None or not (self.start <= k < self.start + len(self.table)):
+            ks = np.arange(k, min(k + self.CHUNK, self.scn.n_steps + 1))
+            self.table = ideal_slot_rates(self.scn, ks)
+            self.start = k
+        return self.table[k - self.start]
 
 
 def make_controller(scenario, engine: str = "auto"):
@@ -324,7 +341,8 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
     pe_all = np.zeros((K + 1, n))
     ae_all = np.zeros((K + 1, n))
     extras: dict = {}
-    ctrl = make_controller(resolve_controller(scn, backend.name), engine)
+    ctrl = make_controller(scn, engine)
+    rates = _SlotRates(scn) if scn.controller.prti_feedforward == "ideal" else None
     advance = _reference_stepper(engine)
     status, message, who, when = "ok", "", None, None
     rows = 0
@@ -338,7 +356,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
             if not math.isfinite(g.sum()) and not np.isfinite(g).all():
                 bad = int(np.argmax(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
                 raise SimulationFault("the state is not finite (NaN)", scn.agents[bad].id)
-            out = ctrl.step(g_ref, xi_ref[k], g, state.xi)
+            out = ctrl.step(g_ref, xi_ref[k], g, state.xi, rates.at(k) if rates is not None else None)
             g_all[k] = g
             cmd_all[k] = out.cmd
             act_all[k] = out.active

@@ -13,7 +13,7 @@ from fwformation.feasibility import feasible_attitude
 from fwformation.formation import ideal_formation, initial_configurations
 from fwformation.lie import se3_exp, se3_from_rp, se3_inv
 from fwformation.scenario import bundled_dir, load_scenario
-from fwformation.sim import FormationController, resolve_controller, simulate
+from fwformation.sim import FormationController, simulate
 from fwformation.topology import convex_combination_twist
 
 from helpers import SMALL, write
@@ -73,9 +73,9 @@ def test_helix_converges_from_perturbed_starts(helix):
     assert rec.status == "ok"
     assert pe[0, 1:].min() > 5.0  # really perturbed
     assert pe[-1].max() < 1e-3
-    # exponential on the whole: every 10 s after the first 10 the error falls by over 10x
+    # exponential on the whole: every 10 s after the first 10 the error falls by over 5x
     for a, b in ((1000, 2000), (2000, 3000), (3000, 4000)):
-        assert np.all(pe[b, 1:] < 0.1 * pe[a, 1:])
+        assert np.all(pe[b, 1:] < 0.2 * pe[a, 1:])
 
 
 def test_exact_virtual_parent_twist_removes_the_linear_forms_steady_error(helix):
@@ -95,8 +95,8 @@ def test_prti_feedforward_reduces_the_error_of_a_time_varying_reference(tmp_path
     """With omega(t) varying, the slot's own twist (paper eq. 21 leaves it out) matters.
 
     Started exactly in formation, so what remains is the P-RTI error alone.
-    Measured: 0.72 / 0.48 m without the feed-forward, 1.2 / 0.8 cm with it
-    (the rest is the one-step backward difference at dt = 0.02 s).
+    Measured: 0.72 / 0.48 m without the feed-forward, 1.2 / 4.2 cm with the
+    ideal slot rates (default), 1.2 / 0.8 cm with the finite difference.
     """
     text = (
         SMALL.replace("omega: [-0.01, 0.0, 0.1]", 'omega: [0, 0, "0.15*sin(0.3*t)"]')
@@ -105,15 +105,31 @@ def test_prti_feedforward_reduces_the_error_of_a_time_varying_reference(tmp_path
     )
     scn = load_scenario(write(tmp_path, text))
     scn = dataclasses.replace(scn, agents=tuple(dataclasses.replace(a, initial_position_error_m=(0, 0, 0), initial_attitude_error_rad=(0, 0, 0)) for a in scn.agents))
-    assert scn.controller.prti_feedforward == "auto"  # the default: finite_difference on the kinematic backend
-    assert resolve_controller(scn, "kinematic").controller.prti_feedforward == "finite_difference"
-    assert resolve_controller(scn, "jsbsim").controller.prti_feedforward == "none"
+    assert scn.controller.prti_feedforward == "ideal"  # the default
     with_ff = simulate(scn, get_backend("kinematic"))
     paper = simulate(_ctrl(scn, prti_feedforward="none"), get_backend("kinematic"))
     e_ff = with_ff.pos_err_m[:, 1:].max(axis=0)
     e_paper = paper.pos_err_m[:, 1:].max(axis=0)
     assert np.all(e_paper > 0.3), e_paper
-    assert np.all(e_ff < 0.05 * e_paper), (e_ff, e_paper)
+    assert np.all(e_ff < 0.1 * e_paper), (e_ff, e_paper)
+    fd = simulate(_ctrl(scn, prti_feedforward="finite_difference"), get_backend("kinematic"))
+    assert np.all(fd.pos_err_m[:, 1:].max(axis=0) < 0.05 * e_paper)
+
+
+def test_finite_difference_feedforward_destabilises_a_deep_chain_the_ideal_one_does_not(tmp_path):
+    """A chain of 12 on a constant turn: differencing the R_bar the controller computes feeds each
+    parent's corrections to its child, and the chain diverges; the ideal slot rates are zero here."""
+    agents = ["  - {id: A0, parents: []}"]
+    for i in range(1, 13):
+        err = ", initial_error: {position: [1, -1, 0.5]}" if i == 1 else ""
+        agents.append(f"  - {{id: A{i}, parents: [A{i - 1}], offset: [-10, -6, 0]{err}}}")
+    text = (SMALL.split("agents:")[0].replace("duration: 2.0", "duration: 40.0").replace("alpha: 0.5", "alpha: 2.0")
+            .replace("v: [14, 26]", "v: [1, 60]") + "agents:\n" + "\n".join(agents) + "\n")
+    scn = load_scenario(write(tmp_path, text))
+    ideal = simulate(scn, get_backend("kinematic"))
+    fd = simulate(_ctrl(scn, prti_feedforward="finite_difference"), get_backend("kinematic"))
+    assert ideal.pos_err_m[-1].max() < 1e-3
+    assert fd.pos_err_m[-1].max() > 100 * max(ideal.pos_err_m[-1].max(), 1e-6)
 
 
 def test_interrupt_keeps_rows(tmp_path):

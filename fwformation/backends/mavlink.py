@@ -134,9 +134,9 @@ class MavlinkBackend:
         """Compile the controller kernel now (cached by Numba), not in the first real-time step."""
         try:
             from ..formation import initial_configurations
-            from ..sim import make_controller, resolve_controller
+            from ..sim import make_controller
 
-            ctrl = make_controller(resolve_controller(scn, "mavlink"))
+            ctrl = make_controller(scn)
             ctrl.step(scn.reference.g0, scn.reference.twist(0.0), initial_configurations(scn), None)
         except Exception as exc:  # pragma: no cover - the run itself reports real problems
             log.debug("controller warm-up failed: %s", exc)
