@@ -127,14 +127,19 @@ def initial_errors(scn) -> tuple[np.ndarray, np.ndarray]:
     return pos, att
 
 
-def ideal_slot_rates(scn, ks) -> np.ndarray:
+def ideal_slot_rates(scn, ks, stride: int = 1) -> np.ndarray:
     """Each slot's angular rate ``(R_bar^T dR_bar/dt)^vee`` in the ideal formation, at steps ``ks``.
 
-    The backward difference ``log(R_bar(t_{k-1})^T R_bar(t_k)) / dt`` of the
-    ideal formation's slot attitudes (the reference's derivative, seen through
-    Theorem 1), zero at ``k = 0``. Unlike a difference of the slots the
-    controller computes from its parents' present twists, it carries no
-    feedback: it cannot feed a parent's corrections down the DAG.
+    The difference ``log(R_bar(t_a)^T R_bar(t_b)) / (t_b - t_a)`` of the ideal
+    formation's slot attitudes (the reference's derivative, seen through
+    Theorem 1). With ``stride = 1`` it is the backward difference over one step
+    (zero at ``k = 0``); with ``stride = s > 1`` the attitudes are sampled every
+    ``s`` steps, the differences taken between samples (second-order accurate at
+    their midpoints) and interpolated linearly to each step: ``s`` times less
+    work for a rate that is smooth between the reference's segments. Unlike a
+    difference of the slots the controller computes from its parents' present
+    twists, it carries no feedback: it cannot feed a parent's corrections down
+    the DAG.
 
     Returns
     -------
@@ -142,13 +147,26 @@ def ideal_slot_rates(scn, ks) -> np.ndarray:
     """
     ks = np.asarray(ks, dtype=int)
     dt = scn.dt_s
-    t_now = ks * dt
-    t_prev = np.maximum(ks - 1, 0) * dt
-    _, _, _, R_now = ideal_formation(scn, scn.reference.twist(t_now))
-    _, _, _, R_prev = ideal_formation(scn, scn.reference.twist(t_prev))
-    rates = so3_log(np.swapaxes(R_prev, -1, -2) @ R_now) / dt
-    rates[ks == 0] = 0.0
-    return rates
+    if stride <= 1:
+        _, _, _, R_now = ideal_formation(scn, scn.reference.twist(ks * dt))
+        _, _, _, R_prev = ideal_formation(scn, scn.reference.twist(np.maximum(ks - 1, 0) * dt))
+        rates = so3_log(np.swapaxes(R_prev, -1, -2) @ R_now) / dt
+        rates[ks == 0] = 0.0
+        return rates
+    knots = np.arange(ks.min() - stride, ks.max() + 2 * stride, stride)
+    t_knots = np.maximum(knots, 0) * dt
+    _, _, _, R = ideal_formation(scn, scn.reference.twist(t_knots))
+    dts = np.diff(t_knots)
+    mid_rates = so3_log(np.swapaxes(R[:-1], -1, -2) @ R[1:]) / np.where(dts > 0, dts, 1.0)[:, None, None]
+    mid_rates[dts <= 0] = 0.0
+    t_mid = 0.5 * (t_knots[:-1] + t_knots[1:])
+    t = ks * dt
+    out = np.empty((len(ks),) + mid_rates.shape[1:])
+    for a in range(mid_rates.shape[1]):
+        for c in range(3):
+            out[:, a, c] = np.interp(t, t_mid, mid_rates[:, a, c])
+    out[ks == 0] = 0.0
+    return out
 
 
 def initial_configurations(scn) -> np.ndarray:

@@ -256,10 +256,12 @@ class _SlotRates:
     slot is then RTI and its ideal rate is zero.
     """
 
-    CHUNK = 512
+    CHUNK = 2048
+    SAMPLE_S = 0.05  # the ideal attitudes are sampled this often and the rates interpolated
 
     def __init__(self, scn):
         self.scn = scn
+        self.stride = max(1, int(round(self.SAMPLE_S / scn.dt_s)))
         self.constant = scn.reference.is_constant(scn.duration_s)
         self.start = -1
         self.table = None
@@ -269,7 +271,7 @@ class _SlotRates:
             return None
         if self.table is None or not (self.start <= k < self.start + len(self.table)):
             ks = np.arange(k, min(k + self.CHUNK, self.scn.n_steps + 1))
-            self.table = ideal_slot_rates(self.scn, ks)
+            self.table = ideal_slot_rates(self.scn, ks, self.stride)
             self.start = k
         return self.table[k - self.start]
 

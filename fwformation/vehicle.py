@@ -282,7 +282,7 @@ class MavlinkVehicle:
     def step(self):
         np = self.np
         from .autopilot import Measurement
-        from .backends.jsbsim import _rotate_to
+        from .backends.jsbsim import carry_path_frame
 
         h = self.h
         r = self.raw
@@ -301,13 +301,7 @@ class MavlinkVehicle:
         v = self.v_ned()
         self.a_est += (h / (0.05 + h)) * ((v - self.v_prev) / h - self.a_est)
         x_new = v / max(float(np.linalg.norm(v)), 1e-9)
-        y = _rotate_to(self.R_path[None, :, 0], x_new[None], self.R_path[None, :, 1])[0]
-        roll = float(omega[0]) * h
-        z = np.cross(x_new, y)
-        y = math.cos(roll) * y + math.sin(roll) * z
-        y -= x_new * float(y @ x_new)
-        y /= np.linalg.norm(y)
-        self.R_path = np.stack([x_new, y, np.cross(x_new, y)], axis=-1)
+        self.R_path = carry_path_frame(np.array(self.R_path[None], dtype=float), x_new[None], [float(omega[0]) * h])[0]
         self.v_prev = v
         self._check()
 

@@ -55,7 +55,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a declared dependency
     _fastap = None
 
-__all__ = ["JSBSimBackend", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
+__all__ = ["JSBSimBackend", "carry_path_frame", "path_frame_update", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
 
 log = logging.getLogger(__name__)
 
@@ -122,19 +122,26 @@ def _rotate_to(a, b, v):
     return np.where((s > 1e-15)[:, None], out, v)
 
 
-def path_frame_update(v, v_prev, a_est, R_path, wx, h):
-    """After an FDM step (numpy reference, in place): the filtered acceleration, and the path frame
-    carried by the minimal rotation onto the new velocity ``v`` and rolled by ``wx h``."""
-    a_est += (h / (_ACCEL_TAU_S + h)) * ((v - v_prev) / h - a_est)
+def carry_path_frame(R_path, x_new, roll_rad):
+    """Carry flight-path frames (M, 3, 3) in place onto new unit velocity directions ``x_new`` (M, 3):
+    the minimal rotation from the old x-axis, then a roll of ``roll_rad`` (M,) about the new one."""
     x_old = R_path[..., 0].copy()
-    x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
     y = _rotate_to(x_old, x_new, R_path[..., 1])
-    roll = np.asarray(wx) * h
+    roll = np.asarray(roll_rad, dtype=float)
     z = cross3(x_new, y)
     y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
     y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
     y /= np.linalg.norm(y, axis=-1, keepdims=True)
     R_path[..., 0], R_path[..., 1], R_path[..., 2] = x_new, y, cross3(x_new, y)
+    return R_path
+
+
+def path_frame_update(v, v_prev, a_est, R_path, wx, h):
+    """After an FDM step (numpy reference, in place): the filtered acceleration, and the path frame
+    carried by the minimal rotation onto the new velocity ``v`` and rolled by ``wx h``."""
+    a_est += (h / (_ACCEL_TAU_S + h)) * ((v - v_prev) / h - a_est)
+    x_new = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+    carry_path_frame(R_path, x_new, np.asarray(wx) * h)
     v_prev[...] = v
 
 

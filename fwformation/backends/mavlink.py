@@ -58,7 +58,7 @@ from ..frames import R_to_euler, ecef_to_ned, euler_to_R, geodetic_to_ecef
 from ..lie import se3_from_rp
 from ..mavlink_out import MavlinkError, quat_to_R
 from ..sim import BackendState, SimulationFault
-from .jsbsim import ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, _rotate_to
+from .jsbsim import ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, carry_path_frame
 
 __all__ = ["MavlinkBackend", "LOST_AFTER_S"]
 
@@ -238,13 +238,7 @@ class MavlinkBackend:
         p, v, R_body, air, age = self._measure(now)
         speed = np.linalg.norm(v, axis=-1)
         x_new = np.where((speed > 1.0)[:, None], v / np.maximum(speed, 1e-9)[:, None], self.R_path[..., 0])
-        y = _rotate_to(self.R_path[..., 0], x_new, self.R_path[..., 1])
-        roll = commands[:, 0] * self.dt
-        z = np.cross(x_new, y)
-        y = np.cos(roll)[:, None] * y + np.sin(roll)[:, None] * z
-        y -= np.sum(y * x_new, axis=-1, keepdims=True) * x_new
-        y /= np.linalg.norm(y, axis=-1, keepdims=True)
-        self.R_path = np.stack([x_new, y, np.cross(x_new, y)], axis=-1)
+        self.R_path = carry_path_frame(np.array(self.R_path, dtype=float), x_new, commands[:, 0] * self.dt)
         self._last = (p, v, R_body, air, age)
         return self._state()
 
