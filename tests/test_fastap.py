@@ -95,8 +95,7 @@ def test_compiled_and_numpy_backends_fly_the_same(tmp_path):
     from fwformation.scenario import load_scenario
     from fwformation.sim import simulate
 
-    from helpers import write
-    from test_jsbsim import THREE
+    from helpers import THREE, write
 
     scn = load_scenario(write(tmp_path, THREE)).with_duration(3.0)
     a = simulate(scn, JSBSimBackend(use_compiled=False))

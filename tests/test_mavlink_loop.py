@@ -30,26 +30,8 @@ from pymavlink import mavutil  # noqa: E402
 
 pytest.importorskip("jsbsim")
 
-from helpers import write  # noqa: E402
+from helpers import THREE, write  # noqa: E402
 
-THREE = """\
-name: three
-duration: 20.0
-dt: 0.02
-reference:
-  v: 24.0
-  omega: [-0.008, 0.0, 0.08]
-  initial: {position: [0, 0, -120], euler_deg: [0, 5.7106, 0]}
-controller: {kp: 0.5, ka: 0.3}
-limits:
-  leader:   {alpha: 0.09, v: [23.5, 24.5]}
-  follower: {alpha: 0.5, v: [19, 29]}
-backend: {fdm_hz: 100, aircraft: aerosonde, inner_loop: path}
-agents:
-  - {id: L, parents: []}
-  - {id: F1, parents: [L], offset: [-18, -18, 0], initial_error: {position: [4, -3, 2]}}
-  - {id: F2, parents: [L], offset: [-18, 18, 0], initial_error: {position: [-3, 4, -2]}}
-"""
 
 CMD = [sys.executable, "-m", "fwformation.cli"]
 KILL_AFTER_S = 19.0
