@@ -214,6 +214,11 @@ def _check_jsbsim_inputs(scn) -> None:
             raise CliError(f"{scn.source}: {key}: {exc}") from None
 
 
+def _cell(x, spec: str) -> str:
+    """A table cell: the number formatted, or '-' where there is none (nothing recorded, never below 1 m)."""
+    return "-" if x is None else format(x, spec)
+
+
 def cmd_run(args) -> int:
     from .backends import BACKENDS, get_backend
     from .formation import check_scenario
@@ -284,12 +289,9 @@ def cmd_run(args) -> int:
         print(f"{scn.name} on {name}: {entry['status']}, {entry['t_end_s']:.2f} s simulated in {entry['wall_s']:.2f} s")
         print(f"  {'agent':<8}{'rms m':>11}{'final m':>11}{'final att deg':>15}{'t<1m s':>9}{'sat':>7}")
         for aid, m in entry["followers"].items():
-            f = {k: ("-" if v is None else v) for k, v in m.items()}
-            t1 = "-" if m["time_to_1m_s"] is None else f"{m['time_to_1m_s']:.2f}"
-            if m["pos_err_rms_m"] is None:  # nothing recorded (a fault at the start)
-                print(f"  {aid:<8}{'-':>11}{'-':>11}{'-':>15}{'-':>9}{'-':>7}")
-                continue
-            print(f"  {aid:<8}{f['pos_err_rms_m']:>11.4g}{f['pos_err_final_m']:>11.3g}{f['att_err_final_deg']:>15.3g}{t1:>9}{f['saturated_frac']:>7.3f}")
+            cells = [_cell(m["pos_err_rms_m"], ".4g"), _cell(m["pos_err_final_m"], ".3g"),
+                     _cell(m["att_err_final_deg"], ".3g"), _cell(m["time_to_1m_s"], ".2f"), _cell(m["saturated_frac"], ".3f")]
+            print(f"  {aid:<8}{cells[0]:>11}{cells[1]:>11}{cells[2]:>15}{cells[3]:>9}{cells[4]:>7}")
     if "comparison" in summary:
         rows = summary["comparison"]["followers"]
         ratios = [r["rms_ratio_jsbsim_over_kinematic"] for r in rows.values() if r["rms_ratio_jsbsim_over_kinematic"] is not None]
