@@ -174,3 +174,78 @@ def path_frame_update(raw, c_v, v_prev, a_est, R_path, wx, h, tau):
         R_path[j, 0, 2] = n1 * y2 - n2 * y1
         R_path[j, 1, 2] = n2 * y0 - n0 * y2
         R_path[j, 2, 2] = n0 * y1 - n1 * y0
+
+
+_WGS84_A = 6378137.0
+_WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
+
+
+@njit(cache=True)
+def assemble_state(raw, c_lat, c_lon, c_h, c_v, c_euler, c_pqr, c_vt, c_alpha, c_beta, c_nz,
+                   R_path, a_est, wx, surf, origin_ecef, ecef_to_ned, path_mode, g, xi, extras):
+    """The backend's state for every aircraft: controlled frames ``g`` (M, 4, 4) in the shared NED
+    frame, measured twists ``xi`` (M, 6) and the 11 extra columns (M, 11), written in place.
+
+    Positions go geodetic -> WGS-84 ECEF -> NED about the origin, as :mod:`fwformation.frames`
+    does; the frame is the path frame (``path_mode``) or the body frame.
+    """
+    for j in range(raw.shape[0]):
+        lat, lon, hm = raw[j, c_lat], raw[j, c_lon], raw[j, c_h] * FT
+        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+        nrad = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * sl * sl)
+        ex = (nrad + hm) * cl * co - origin_ecef[0]
+        ey = (nrad + hm) * cl * so - origin_ecef[1]
+        ez = (nrad * (1.0 - _WGS84_E2) + hm) * sl - origin_ecef[2]
+        for i in range(3):
+            g[j, i, 3] = ecef_to_ned[i, 0] * ex + ecef_to_ned[i, 1] * ey + ecef_to_ned[i, 2] * ez
+        g[j, 3, 0] = g[j, 3, 1] = g[j, 3, 2] = 0.0
+        g[j, 3, 3] = 1.0
+        vx, vy, vz = raw[j, c_v] * FT, raw[j, c_v + 1] * FT, raw[j, c_v + 2] * FT
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ph, th, ps = raw[j, c_euler], raw[j, c_euler + 1], raw[j, c_euler + 2]
+        if path_mode:
+            for a in range(3):
+                for b in range(3):
+                    g[j, a, b] = R_path[j, a, b]
+            ax, ay, az = a_est[j, 0], a_est[j, 1], a_est[j, 2]
+            s2 = max(speed, 1e-6) ** 2
+            w0, w1, w2 = (vy * az - vz * ay) / s2, (vz * ax - vx * az) / s2, (vx * ay - vy * ax) / s2
+            xi[j, 0] = wx[j]
+            xi[j, 1] = R_path[j, 0, 1] * w0 + R_path[j, 1, 1] * w1 + R_path[j, 2, 1] * w2
+            xi[j, 2] = R_path[j, 0, 2] * w0 + R_path[j, 1, 2] * w1 + R_path[j, 2, 2] * w2
+            xi[j, 3] = speed
+        else:
+            cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+            g[j, 0, 0], g[j, 0, 1], g[j, 0, 2] = cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * st * cf
+            g[j, 1, 0], g[j, 1, 1], g[j, 1, 2] = sp * ct, cp * cf + sp * st * sf, -cp * sf + sp * st * cf
+            g[j, 2, 0], g[j, 2, 1], g[j, 2, 2] = -st, ct * sf, ct * cf
+            xi[j, 0], xi[j, 1], xi[j, 2] = raw[j, c_pqr], raw[j, c_pqr + 1], raw[j, c_pqr + 2]
+            xi[j, 3] = g[j, 0, 0] * vx + g[j, 1, 0] * vy + g[j, 2, 0] * vz
+        xi[j, 4] = 0.0
+        xi[j, 5] = 0.0
+        extras[j, 0], extras[j, 1] = ph, th
+        extras[j, 2] = (ps + math.pi) % (2.0 * math.pi) - math.pi
+        extras[j, 3] = raw[j, c_vt] * FT
+        extras[j, 4], extras[j, 5], extras[j, 6] = raw[j, c_alpha], raw[j, c_beta], raw[j, c_nz]
+        for q in range(4):
+            extras[j, 7 + q] = surf[j, q]
+
+
+@njit(cache=True)
+def fault_scan(raw, c_agl, c_gear, c_alpha, c_vt, alpha_stall, overspeed):
+    """The first fault: (0, -1) none, (1, j) not finite, (2, j) ground contact, (3, j) stall, (4, j) overspeed."""
+    m, ncol = raw.shape
+    for j in range(m):
+        for c in range(ncol):
+            if not math.isfinite(raw[j, c]):
+                return 1, j
+    for j in range(m):
+        if raw[j, c_agl] <= 0.0 or raw[j, c_gear] != 0.0:
+            return 2, j
+    for j in range(m):
+        if raw[j, c_alpha] > alpha_stall[j]:
+            return 3, j
+    for j in range(m):
+        if raw[j, c_vt] * FT > overspeed[j]:
+            return 4, j
+    return 0, -1

@@ -97,9 +97,48 @@ def test_compiled_and_numpy_backends_fly_the_same(tmp_path):
 
     from helpers import THREE, write
 
-    scn = load_scenario(write(tmp_path, THREE)).with_duration(3.0)
-    a = simulate(scn, JSBSimBackend(use_compiled=False))
-    b = simulate(scn, JSBSimBackend(use_compiled=True))
-    assert a.status == b.status == "ok"
-    assert b.g == pytest.approx(a.g, abs=1e-6)
-    assert b.extras["cmd_elevator"] == pytest.approx(a.extras["cmd_elevator"], abs=1e-9)
+    for text in (THREE, THREE.replace("inner_loop: path}", "inner_loop: path, parent_twist: measured, leader: virtual}")):
+        scn = load_scenario(write(tmp_path, text)).with_duration(3.0)
+        a = simulate(scn, JSBSimBackend(use_compiled=False))
+        b = simulate(scn, JSBSimBackend(use_compiled=True))
+        assert a.status == b.status == "ok"
+        assert b.g == pytest.approx(a.g, abs=1e-6)
+        assert b.cmd == pytest.approx(a.cmd, abs=1e-6)
+        assert list(b.extras) == list(a.extras)
+        for name in a.extras:
+            assert b.extras[name] == pytest.approx(a.extras[name], abs=1e-6, nan_ok=True), name
+
+
+def test_state_and_fault_kernels_on_one_step(tmp_path):
+    """One backend, its state assembled both ways; the fault scan names the same fault as the numpy checks."""
+    pytest.importorskip("jsbsim")
+    from fwformation.backends.jsbsim import _AGL, _ALPHA, _GEAR, _VT, JSBSimBackend
+    from fwformation.formation import initial_configurations
+    from fwformation.scenario import load_scenario
+    from fwformation.sim import SimulationFault
+
+    from helpers import THREE, write
+
+    scn = load_scenario(write(tmp_path, THREE.replace("inner_loop: path}", "inner_loop: path, parent_twist: measured}"))).with_duration(0.1)
+    be = JSBSimBackend()
+    be.start(scn, initial_configurations(scn))
+    try:
+        cmd = np.tile([0.05, 0.0, 0.04, 24.0, 0.0, 0.0], (3, 1))
+        st = be.step(cmd)
+        be._fast = False
+        ref = be._state(cmd)
+        assert st.g == pytest.approx(ref.g, abs=1e-9) and st.xi == pytest.approx(ref.xi, abs=1e-12)
+        for c in ref.extras:
+            assert st.extras[c] == pytest.approx(ref.extras[c], abs=1e-12), c
+        for col, val, words in ((_ALPHA, 0.6, "stalled"), (_VT, 200.0, "overspeed"), (_GEAR, 5.0, "hit the ground"), (_AGL, np.nan, "not finite")):
+            saved = be.raw.copy()
+            be.raw[1, col] = val
+            code, j = fastap.fault_scan(be.raw, _AGL, _GEAR, _ALPHA, _VT, be.alpha_stall, be.overspeed)
+            assert code != 0 and j == 1
+            with pytest.raises(SimulationFault, match=words) as ei:
+                be._check_faults()
+            assert ei.value.agent == "F1"
+            be.raw[:] = saved
+        assert fastap.fault_scan(be.raw, _AGL, _GEAR, _ALPHA, _VT, be.alpha_stall, be.overspeed)[0] == 0
+    finally:
+        be.close()

@@ -230,6 +230,9 @@ class JSBSimBackend:
             trims["throttle"].append(tp["throttle"])
         m = len(self.flown)
         self.m = m
+        self._getters = [[nd.get_double_value for nd in nodes] for nodes in self.nodes_r]
+        self._setters = [[nd.set_double_value for nd in nodes] for nodes in self.nodes_w]
+        self._runs = [fdm.run for fdm in self.fdms]
         self.autopilot = make_autopilot(self.kind, gains, limits, trims, self.h)
         self.alpha_stall = np.array([float(af.limits.get("alpha_stall_rad", math.inf)) for af in self.airframes])
         self.overspeed = np.array([float(af.limits.get("overspeed_mps", 1.15 * af.envelope_mps[1])) for af in self.airframes])
@@ -254,11 +257,8 @@ class JSBSimBackend:
 
     # ----------------------------------------------------------- I/O
     def _read(self):
-        raw = self.raw
-        for j, nodes in enumerate(self.nodes_r):
-            row = raw[j]
-            for c, nd in enumerate(nodes):
-                row[c] = nd.get_double_value()
+        # one list per aircraft from the bound getters (cheaper than item assignment per value)
+        self.raw[:] = [[get() for get in getters] for getters in self._getters]
 
     def _v_ned(self):
         return self.raw[:, _VN:_VD + 1] * FT
@@ -292,14 +292,12 @@ class JSBSimBackend:
                 frame = self.R_path if self.kind == "path" else R_body
                 sc, _diag = self.autopilot.update(self._measurement(R_body), frame, cmd[:, :3], cmd[:, 3])
                 self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3] = sc.aileron, sc.elevator, sc.rudder, sc.throttle
-            for j, fdm in enumerate(self.fdms):
-                w = self.nodes_w[j]
-                s = self.surf[j]
-                w[0].set_double_value(s[0])
-                w[1].set_double_value(s[1])
-                w[2].set_double_value(s[2])
-                w[3].set_double_value(s[3])
-                fdm.run()
+            for (sa, se, sr, st), s, run in zip(self._setters, self.surf.tolist(), self._runs):
+                sa(s[0])
+                se(s[1])
+                sr(s[2])
+                st(s[3])
+                run()
             self._read()
             if self._fast:
                 _fastap.path_frame_update(self.raw, _VN, self.v_prev, self.a_est, self.R_path, wx, h, _ACCEL_TAU_S)
@@ -312,6 +310,8 @@ class JSBSimBackend:
         return self._state(commands)
 
     def _check_faults(self):
+        if self._fast and _fastap.fault_scan(self.raw, _AGL, _GEAR, _ALPHA, _VT, self.alpha_stall, self.overspeed)[0] == 0:
+            return  # the compiled scan found nothing; the numpy checks below say what and who
         r = self.raw
         ids = [self.scn.agents[i].id for i in self.flown]
         bad = ~np.all(np.isfinite(r), axis=1)
@@ -336,6 +336,8 @@ class JSBSimBackend:
             raise SimulationFault(f"overspeed: airspeed {va[j]:.1f} m/s above {self.overspeed[j]:.1f} m/s", ids[j])
 
     def _state(self, commands):
+        if self._fast:
+            return self._state_compiled(commands)
         n = self.n
         g = np.zeros((n, 4, 4))
         xi = np.zeros((n, 6))
@@ -370,6 +372,29 @@ class JSBSimBackend:
             xi = None  # the controller passes on each parent's command of this step
         return BackendState(g, xi, extras)
 
+    def _state_compiled(self, commands):
+        m, n, f = self.m, self.n, self.flown
+        g = np.empty((m, 4, 4))
+        xi = np.empty((m, 6))
+        ex = np.empty((m, len(EXTRA_COLUMNS)))
+        _fastap.assemble_state(self.raw, _LAT, _LON, _H, _VN, _PHI, _P, _VT, _ALPHA, _BETA, _NZ,
+                               self.R_path, self.a_est, np.ascontiguousarray(commands[f, 0]), self.surf,
+                               self._origin_ecef, self._ecef_to_ned, self.kind == "path", g, xi, ex)
+        if m != n:  # a virtual root: scatter the aircraft among the agents
+            g_all = np.zeros((n, 4, 4))
+            xi_all = np.zeros((n, 6))
+            ex_all = np.full((n, len(EXTRA_COLUMNS)), np.nan)
+            g_all[f], xi_all[f], ex_all[f] = g, xi, ex
+            r = self.scn.dag.root
+            g_all[r] = self.g_virtual
+            xi_all[r] = commands[r]
+            g, xi, ex = g_all, xi_all, ex_all
+        extras = {c: ex[:, q] for q, c in enumerate(EXTRA_COLUMNS)}
+        if self.scn.backend.parent_twist == "commanded":
+            xi = None
+        return BackendState(g, xi, extras)
+
     def close(self):
         self.fdms = []
         self.nodes_r, self.nodes_w = [], []
+        self._getters, self._setters, self._runs = [], [], []
