@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import textwrap
 
+import numpy as np
+
 from fwformation import cli
+
+
+def twist_matrix(xi):
+    """The 4x4 twist matrix of (omega, v), written out by hand (the tests' independent hat)."""
+    X = np.zeros((4, 4))
+    w = xi[:3]
+    X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+    X[:3, 3] = xi[3:]
+    return X
 
 # a 3-agent scenario on a climbing helix, short enough for end-to-end tests
 SMALL = textwrap.dedent(

@@ -17,19 +17,12 @@ from scipy.linalg import expm, logm
 from fwformation import control as ct
 from fwformation import feasibility as fz
 from fwformation import lie
+from helpers import twist_matrix  # noqa: E402  (built by hand, independent of fwformation.lie)
 
 FAST = settings(max_examples=100, deadline=None)
 seeds = st.integers(0, 2**32 - 1)
 lam_st = st.tuples(st.floats(-40.0, 40.0), st.floats(-40.0, 40.0), st.floats(-40.0, 40.0)).map(np.array)
 E1, E2, E3 = np.eye(3)
-
-
-def twist_matrix(xi):
-    X = np.zeros((4, 4))
-    w = xi[:3]
-    X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    X[:3, 3] = xi[3:]
-    return X
 
 
 def vee4(X):

@@ -17,17 +17,10 @@ from scipy.linalg import expm
 from fwformation import feasibility as fz
 from fwformation import lie
 from fwformation import topology as tp
+from helpers import twist_matrix  # noqa: E402  (built by hand, independent of fwformation.lie)
 
 FAST = settings(max_examples=60, deadline=None)
 seeds = st.integers(0, 2**32 - 1)
-
-
-def twist_matrix(xi):
-    X = np.zeros((4, 4))
-    w = xi[:3]
-    X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    X[:3, 3] = xi[3:]
-    return X
 
 
 def Rz(a):
