@@ -67,27 +67,26 @@ def ideal_formation(scn, xi0):
     xi[..., dag.root, :] = xi0
     xi_G[..., dag.root, :] = xi0
     R_bar[..., dag.root, :, :] = np.eye(3)
-    for k in dag.order:
-        if k == dag.root:
-            continue
-        a = scn.agents[k]
-        par = list(dag.parents[k])
-        hG = convex_combination(h[..., par, :, :], np.broadcast_to(np.asarray(a.weights, float), batch + (len(par) - 1,)))
-        xG = _mv(adjoint(se3_inv(hG)), xi0)
-        if a.attitude == "identity":
-            Rb = np.broadcast_to(np.eye(3), batch + (3, 3))
-        else:
-            pb = np.broadcast_to(a.offset_m, batch + (3,))
-            # a slot that does not move has no feasible attitude; check_scenario reports
-            # it, and here it gets the parent's so the rest of the formation is defined
-            still = np.linalg.norm(slot_velocity(xG[..., :3], xG[..., 3:], pb), axis=-1) < 1e-9
-            xs = np.where(still[..., None], np.concatenate([xG[..., :3], xG[..., 3:] + [1.0, 0.0, 0.0]], axis=-1), xG)
-            Rb, _ = feasible_attitude(xs[..., :3], xs[..., 3:], pb, a.phi_bar_rad, scn.controller.attitude_form)
-        gbar = se3_from_rp(Rb, np.broadcast_to(a.offset_m, batch + (3,)))
-        h[..., k, :, :] = hG @ gbar
-        xi[..., k, :] = _mv(adjoint(se3_inv(gbar)), xG)
-        xi_G[..., k, :] = xG
-        R_bar[..., k, :, :] = Rb
+    from .sim import agent_group_arrays  # the same batching as the controller
+
+    form = scn.controller.attitude_form
+    for ks, par in dag.groups():
+        _, _, lam, pb, phi, ident = agent_group_arrays(scn, ks, par)
+        g = len(ks)
+        hG = convex_combination(h[..., par, :, :], np.broadcast_to(lam, batch + lam.shape))
+        xG = _mv(adjoint(se3_inv(hG)), xi0[..., None, :])
+        pbb = np.broadcast_to(pb, batch + (g, 3))
+        # a slot that does not move has no feasible attitude; check_scenario reports
+        # it, and here it gets a nominal one so the rest of the formation is defined
+        still = np.linalg.norm(slot_velocity(xG[..., :3], xG[..., 3:], pbb), axis=-1) < 1e-9
+        xs = np.where(still[..., None], np.concatenate([xG[..., :3], xG[..., 3:] + [1.0, 0.0, 0.0]], axis=-1), xG)
+        Rb, _ = feasible_attitude(xs[..., :3], xs[..., 3:], pbb, np.broadcast_to(phi, batch + (g,)), form)
+        Rb[..., ident, :, :] = np.eye(3)
+        gbar = se3_from_rp(Rb, pbb)
+        h[..., ks, :, :] = hG @ gbar
+        xi[..., ks, :] = _mv(adjoint(se3_inv(gbar)), xG)
+        xi_G[..., ks, :] = xG
+        R_bar[..., ks, :, :] = Rb
     return h, xi, xi_G, R_bar
 
 

@@ -98,6 +98,19 @@ class ControlOutput:
     R_bar: np.ndarray  # (N, 3, 3)
 
 
+def agent_group_arrays(scenario, ks, par) -> tuple:
+    """``(idx, parents, lambdas (n, M-1), p_bar (n, 3), phi_bar (n,), identity (n,))`` of a DAG group."""
+    ag = [scenario.agents[k] for k in ks]
+    return (
+        ks,
+        par,
+        np.array([a.weights for a in ag], dtype=float).reshape(len(ks), par.shape[1] - 1),
+        np.array([a.offset_m for a in ag], dtype=float),
+        np.array([a.phi_bar_rad for a in ag], dtype=float),
+        np.array([a.attitude == "identity" for a in ag]),
+    )
+
+
 class FormationController:
     """Theorem 3 for the whole DAG, batched per (level, number of parents).
 
@@ -122,24 +135,7 @@ class FormationController:
         self.alpha = np.array([l.alpha_radps if l else inf for l in lims])
         self.vmin = np.array([l.v_min_mps if l else -inf for l in lims])
         self.vmax = np.array([l.v_max_mps if l else inf for l in lims])
-        self.groups = []  # (idx (n,), parents (n, M), lambdas (n, M-1), p_bar (n,3), phi (n,), identity (n,))
-        for lv in dag.levels[1:]:
-            by_m: dict = {}
-            for k in lv:
-                by_m.setdefault(len(dag.parents[k]), []).append(k)
-            for m, ks in sorted(by_m.items()):
-                ks = np.array(ks)
-                ag = [scenario.agents[k] for k in ks]
-                self.groups.append(
-                    (
-                        ks,
-                        np.array([dag.parents[k] for k in ks]),
-                        np.array([a.weights for a in ag], dtype=float).reshape(len(ks), m - 1),
-                        np.array([a.offset_m for a in ag], dtype=float),
-                        np.array([a.phi_bar_rad for a in ag], dtype=float),
-                        np.array([a.attitude == "identity" for a in ag]),
-                    )
-                )
+        self.groups = [agent_group_arrays(scenario, ks, par) for ks, par in dag.groups()]
         self.dt = scenario.dt_s
         self.reset()
 

@@ -85,6 +85,21 @@ class Dag:
     def n(self) -> int:
         return len(self.ids)
 
+    def groups(self) -> list:
+        """The non-root agents batched for level-by-level work: ``[(idx (n,), parents (n, M)), ...]``.
+
+        One entry per (level, number of parents) in level order, so every
+        agent's parents belong to earlier entries (or are the root).
+        """
+        out = []
+        for lv in self.levels[1:]:
+            by_m: dict = {}
+            for k in lv:
+                by_m.setdefault(len(self.parents[k]), []).append(int(k))
+            for m, ks in sorted(by_m.items()):
+                out.append((np.array(ks), np.array([self.parents[k] for k in ks], dtype=int).reshape(len(ks), m)))
+        return out
+
     def index(self, agent_id: str) -> int:
         return self.ids.index(agent_id)
 
