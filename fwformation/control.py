@@ -23,7 +23,7 @@ third column ``-m_perp/|m_perp| = (m/|m|) x e2``; :func:`rotation_y` builds it a
 P-RTI. When the slot's attitude ``R_bar(t)`` changes (a time-varying parent
 twist), the virtual leader ``g_C = g_L g_bar(t)`` moves with
 ``xi_C = Ad_{g_bar^-1} xi_L + xi_bar``, ``xi_bar = (g_bar^-1 d g_bar/dt)^vee``;
-the paper's eq. (21) leaves ``xi_bar`` out. Pass ``xi_bar`` to
+the paper's virtual-leader velocity ``xi_C = Ad_{g_bar^-1} xi_L`` leaves ``xi_bar`` out. Pass ``xi_bar`` to
 :func:`rti_control` to feed it forward (it enters as ``Ad_{g_CF^-1} xi_bar``).
 """
 

@@ -449,7 +449,7 @@ def _step(order, ia, fa, cfg, cf, R_prev, rates, g_ref, xi_ref, g, src, cmd, raw
         for i in range(3):
             for j in range(3):
                 R_bar[k, i, j] = Rb[3 * i + j]
-        # prti: 0 none (paper eq. 21), 1 finite difference of R_bar, 2 the ideal formation's slot rate
+        # prti: 0 none (the paper's virtual-leader velocity), 1 finite difference of R_bar, 2 the ideal formation's slot rate
         use_xb = (prti == 1 and have_prev) or prti == 2
         wb = _Z3
         if prti == 1 and have_prev:

@@ -4,7 +4,7 @@ All functions are pure and batched over leading dimensions. Notation: the
 (virtual) parent moves with the body twist ``(omega_L, v_L)``; the follower's
 slot is ``g_bar = (R_bar, p_bar)`` in the parent's body frame; and
 
-    tau = omega_L x p_bar + v_L                         (paper eq. 33)
+    tau = omega_L x p_bar + v_L                         (the paper's tau_Ad)
 
 is the velocity, in the parent's body frame, of the point the follower must
 occupy. Lemma 1 / Lemma 2: the slot is nonholonomically feasible iff
@@ -52,7 +52,7 @@ _TAU_EPS = 1e-9  # m/s: below this |tau| the slot does not move and R_bar is und
 
 
 def slot_velocity(omega_L, v_L, p_bar) -> np.ndarray:
-    """``tau = omega_L x p_bar + v_L`` (paper eq. 33), shape (..., 3), parent body frame, m/s."""
+    """``tau = omega_L x p_bar + v_L`` (the paper's ``tau_Ad``), shape (..., 3), parent body frame, m/s."""
     omega_L = check_vectors(omega_L, 3, "omega_L")
     v_L = check_vectors(v_L, 3, "v_L")
     p_bar = check_vectors(p_bar, 3, "p_bar")
@@ -150,7 +150,7 @@ def identity_feasible(omega_L, p_bar, v_L=None, rule: str = "exact", tol: float 
 
 
 def max_separation(alpha_L, beta_L, beta_F) -> float:
-    """Theorem 2, eq. (52): the largest slot distance ``c2`` (m) that keeps the follower's speed in range.
+    """Theorem 2: the largest slot distance ``c2`` (m) that keeps the follower's speed in range.
 
     Parameters
     ----------
@@ -188,7 +188,7 @@ def slot_twist(omega_L, v_L, R_bar, p_bar, xi_bar=None) -> np.ndarray:
     """The twist a follower needs to hold the slot exactly (Lemma 1 plus the P-RTI term).
 
     ``xi_F = Ad_{g_bar^-1} xi_L + xi_bar`` with ``Ad_{g_bar^-1} xi_L =
-    (R_bar^T omega_L, R_bar^T tau)`` (paper eq. 21) and ``xi_bar =
+    (R_bar^T omega_L, R_bar^T tau)`` (the virtual leader's velocity in the paper) and ``xi_bar =
     (g_bar^-1 d g_bar / dt)^vee``, which is zero for an RTI slot and is the
     term the paper leaves out for a P-RTI one.
 

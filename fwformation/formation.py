@@ -3,7 +3,7 @@
 *Ideal formation.* For a root twist ``xi_0`` held fixed, every agent sits at a
 configuration ``h_i`` relative to the root that never changes: the root at
 ``I``; a follower at ``h_i = h_G g_bar_i`` with ``h_G`` the convex combination
-of its parents' ``h`` (eq. 17 is left invariant) and ``R_bar_i`` from Theorem 1
+of its parents' ``h`` (Definition 2 is left invariant) and ``R_bar_i`` from Theorem 1
 for the virtual parent's exact twist ``Ad_{h_G^-1} xi_0``. Each agent then flies
 ``xi_i = Ad_{h_i^-1} xi_0``, which is nonholonomic by construction. With a
 time-varying reference this is the instantaneous (P-RTI) formation; the rate

@@ -125,7 +125,7 @@ class AgentSpec:
 
     id: str
     parents: tuple = ()
-    weights: tuple = ()  # lambda_1..lambda_{M-1} of eq. (17)
+    weights: tuple = ()  # lambda_1..lambda_{M-1} of Definition 2
     offset_m: tuple = (0.0, 0.0, 0.0)  # p_bar in the (virtual) parent's body frame, FRD
     phi_bar_rad: float = 0.0  # the free relative roll of Theorem 1
     attitude: str = "theorem1"  # or "identity" (Corollary 1)
@@ -144,7 +144,7 @@ class ControllerSpec:
     kp: float = 0.5
     ka: float = 1.0
     virtual_parent_twist: str = "exact"  # or "linear" (the paper's Lemma 1)
-    # the P-RTI slot twist xi_bar the paper's eq. 21 leaves out: "ideal" (the ideal formation's
+    # the P-RTI slot twist xi_bar the paper's virtual-leader velocity leaves out: "ideal" (the ideal formation's
     # slot rates, from the reference; zero when it is constant), "finite_difference" (of the
     # R_bar the controller computes: feeds parents' corrections down the DAG, unstable deeper
     # than about 7 levels and noisy on 6-DOF backends), or "none" (the paper)
@@ -420,7 +420,7 @@ def _agent(v: _V, node, path, line) -> tuple[AgentSpec, list]:
             w = node["weights"]
             wl = v.line_of(node, "weights")
             if not isinstance(w, list) or len(w) != m - 1:
-                v.fail(f"{path}.weights", f"must be a list of {m - 1} numbers for {m} parents (lambda_1..lambda_{m - 1} of eq. 17), got {_kind(w)}", wl)
+                v.fail(f"{path}.weights", f"must be a list of {m - 1} numbers for {m} parents (lambda_1..lambda_{m - 1} of Definition 2), got {_kind(w)}", wl)
             weights = tuple(v.number(w, i, f"{path}.weights[{i}]", lo=0.0, hi=1.0) for i in range(m - 1))
         else:  # equal weights: lambda_k = 1/(k+1) averages the k+1 parents seen so far
             weights = tuple(1.0 / (k + 2) for k in range(m - 1))

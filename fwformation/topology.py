@@ -1,16 +1,16 @@
 """The communication DAG and the virtual parent (paper Section III).
 
 A follower with several parents tracks one *virtual parent*, their geometric
-convex combination on SE(3) (Definition 2, eq. 17), built iteratively in the
+convex combination on SE(3) (Definition 2), built iteratively in the
 listed order of the parents::
 
     g^{1..k+1} = g^{1..k} exp(lambda_k log((g^{1..k})^-1 g^{k+1}))
 
 The virtual parent's twist
 --------------------------
-Lemma 1 (eq. 18) claims the twist of ``g_G`` is the same convex combination of
+Lemma 1 claims the twist of ``g_G`` is the same convex combination of
 the parents' twists, ``(1 - lambda) xi_1 + lambda xi_2``. Differentiating
-eq. (17) shows that is exact only in special cases (equal twists *and* a
+Definition 2 shows that is exact only in special cases (equal twists *and* a
 relative configuration that commutes with them, e.g. ``lambda in {0, 1}`` or
 coincident parents). Writing ``h = g1^-1 g2``, ``X = log(h)^vee``:
 
@@ -64,7 +64,7 @@ class Dag:
     ----------
     ids : tuple of str
     parents : tuple of tuple of int
-        The parents of each agent, in the listed order (the order of eq. 17).
+        The parents of each agent, in the listed order (the order of Definition 2).
     root : int
     order : tuple of int
         A topological order (parents before children), root first.
@@ -229,7 +229,7 @@ def _check_lambdas(gs, lambdas):
 
 
 def convex_combination(gs, lambdas) -> np.ndarray:
-    """Geometric convex combination of Definition 2 (eq. 17), iterative in the given order.
+    """Geometric convex combination of Definition 2, iterative in the given order.
 
     Parameters
     ----------
@@ -261,8 +261,8 @@ def convex_combination_twist(gs, xis, lambdas, method: str = "exact"):
         The parents' body twists ``(omega, v)``.
     lambdas : array, shape (..., M-1)
     method : {"exact", "linear"}
-        ``"exact"`` differentiates eq. (17) (see the module docstring);
-        ``"linear"`` is the paper's Lemma 1, eq. (18).
+        ``"exact"`` differentiates Definition 2 (see the module docstring);
+        ``"linear"`` is the paper's Lemma 1.
 
     Returns
     -------

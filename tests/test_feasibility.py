@@ -2,7 +2,7 @@
 
 The slot is checked through quantities the module does not compute the same
 way: ``Ad_{g_bar^-1} xi_L`` from ``lie.adjoint`` (the conjugation the paper
-starts from, eq. 21), ``np.cross`` for ``tau``, finite differences for the
+starts from, the virtual-leader velocity), ``np.cross`` for ``tau``, finite differences for the
 P-RTI rotation rate, and hand-worked numbers for the special cases.
 """
 

@@ -92,7 +92,7 @@ def test_exact_virtual_parent_twist_removes_the_linear_forms_steady_error(helix)
 
 
 def test_prti_feedforward_reduces_the_error_of_a_time_varying_reference(tmp_path):
-    """With omega(t) varying, the slot's own twist (paper eq. 21 leaves it out) matters.
+    """With omega(t) varying, the slot's own twist (the paper's virtual-leader velocity leaves it out) matters.
 
     Started exactly in formation, so what remains is the P-RTI error alone.
     Measured: 0.72 / 0.48 m without the feed-forward, 1.2 / 4.2 cm with the

@@ -59,7 +59,7 @@ def test_build_dag_wedge_levels_and_order():
     expected = {"L": 0, "A": 1, "B": 1, "C": 2, "D": 3}
     assert {a: int(dag.level[dag.index(a)]) for a in ids} == expected
     assert [sorted(ids[i] for i in lv) for lv in dag.levels] == [["L"], ["A", "B"], ["C"], ["D"]]
-    # parents in the listed order (the order of eq. 17)
+    # parents in the listed order (the order of Definition 2)
     assert dag.parents[dag.index("C")] == (dag.index("A"), dag.index("B"))
     assert dag.parents[dag.index("D")] == (dag.index("C"), dag.index("L"))
     # a topological order: root first, every agent after all of its parents, all agents once
@@ -245,7 +245,7 @@ def test_linear_twist_of_lemma1_is_wrong_in_general(m):
     _, linear = tp.convex_combination_twist(g0s, xis, lams, method="linear")
     np.testing.assert_allclose(exact, num, atol=1e-6 * (1 + np.abs(num).max()))
     assert np.abs(linear - num).max() > 1e-3
-    # the linear form is the paper's eq. (18), iterated
+    # the linear form is the paper's Lemma 1, iterated
     expected = xis[0]
     for k in range(1, m):
         expected = (1 - lams[k - 1]) * expected + lams[k - 1] * xis[k]

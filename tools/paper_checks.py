@@ -8,7 +8,7 @@ and second-half RMS slot error with the default (corrected) controller, and
 the same run with one correction switched back to the paper's form:
 
 * ``virtual_parent_twist: linear``  (Lemma 1's linear combination of twists)
-* ``prti_feedforward: none``        (eq. 21 without the slot's own twist)
+* ``prti_feedforward: none``        (the paper's virtual-leader velocity, without the slot's own twist)
 
 Also the Theorem 1 branch check: how many random slots the paper's plain
 arctan sends backwards (v_F^x < 0), against atan2.
@@ -35,7 +35,7 @@ from fwformation.sim import simulate  # noqa: E402
 VARIANTS = {
     "corrected (default)": {},
     "paper Lemma 1 twist": {"virtual_parent_twist": "linear"},
-    "paper eq. 21 (no P-RTI slot twist)": {"prti_feedforward": "none"},
+    "paper (no P-RTI slot twist)": {"prti_feedforward": "none"},
 }
 
 
