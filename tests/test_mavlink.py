@@ -48,6 +48,14 @@ class Listener:
 
     def __init__(self):
         self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0")
+        # A run without --realtime sends hundreds of datagrams per link in a fraction of a second while this
+        # thread shares the GIL with it; the default buffer (~200 datagrams) then drops some. Ask for 4 MiB
+        # (SO_RCVBUFFORCE where we may, else SO_RCVBUF capped at net.core.rmem_max) so the count checks below
+        # test the sender, not this socket.
+        try:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 22)
+        except OSError:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.port = self.conn.port.getsockname()[1]
         self.url = f"udpout:127.0.0.1:{self.port}"
         self.msgs = []
