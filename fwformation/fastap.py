@@ -9,7 +9,9 @@ readable definition; the backend uses this module when Numba is present.
 
 Array layouts (M aircraft):
 
-* ``raw`` (M, R): the backend's property read-out, columns as ``COLS`` names them;
+* ``raw`` (M, R): the backend's property read-out (``backends.jsbsim._READ``), the
+  columns a kernel needs passed as indices (``c_v`` ...; the fused kernels take them
+  as one ``cols`` array, positions ``C_V`` ...);
 * ``gains`` (M, len(PathAutopilot.GAINS)) in that order;
 * ``lims`` (M, 3): max bank (rad), max load factor, operating alpha limit (rad);
 * ``trims`` (M, 4): roll, pitch, yaw trims (norm) and the trim throttle;
@@ -25,8 +27,10 @@ import numpy as np
 from numba import njit
 
 from .autopilot import GRAVITY_MPS2
+from .jsbsim_direct import read_nodes, write_nodes
 
-__all__ = ["path_autopilot", "path_frame_update", "pack_gains"]
+__all__ = ["path_autopilot", "path_frame_update", "pack_gains", "assemble_state", "fault_scan",
+           "direct_autopilot_write", "direct_after_run"]
 
 FT = 0.3048
 
@@ -249,3 +253,35 @@ def fault_scan(raw, c_agl, c_gear, c_alpha, c_vt, alpha_stall, overspeed):
         if raw[j, c_vt] * FT > overspeed[j]:
             return 4, j
     return 0, -1
+
+
+# ------------------------------------------------------------------ one call per FDM step (direct property I/O)
+#: positions in the ``cols`` argument of the fused kernels below (the backend fills it from its layout)
+C_V, C_EULER, C_PQR, C_ALPHA, C_BETA, C_NZ, C_AGL, C_GEAR, C_VT = range(9)
+
+
+@njit(cache=True)
+def direct_autopilot_write(set_fn, wptr, raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf):
+    """The path inner loop from ``raw``, its surfaces written to the FDMs through ``wptr``
+    (:mod:`fwformation.jsbsim_direct`): what comes before the FDMs' ``run()``."""
+    path_autopilot(raw, cols[C_V], cols[C_EULER], cols[C_PQR], cols[C_ALPHA], cols[C_BETA], cols[C_NZ],
+                   a_est, R_path, cmd, gains, lims, trims, integ, h, surf)
+    write_nodes(set_fn, wptr, surf)
+
+
+@njit(cache=True)
+def direct_after_run(get_fn, set_fn, rptr, wptr, raw, cols, v_prev, a_est, R_path, h, tau, alpha_stall, overspeed,
+                     cmd, gains, lims, trims, integ, surf, more):
+    """What comes after the FDMs' ``run()``: read every state through ``rptr``, carry the path frames,
+    scan for faults; with ``more`` (another FDM step follows in this control step) also the next
+    inner-loop step and its write. Returns the fault scan's code (0: none)."""
+    read_nodes(get_fn, rptr, raw)
+    m = raw.shape[0]
+    wx = np.empty(m)
+    for j in range(m):
+        wx[j] = cmd[j, 0]
+    path_frame_update(raw, cols[C_V], v_prev, a_est, R_path, wx, h, tau)
+    code, _j = fault_scan(raw, cols[C_AGL], cols[C_GEAR], cols[C_ALPHA], cols[C_VT], alpha_stall, overspeed)
+    if more:
+        direct_autopilot_write(set_fn, wptr, raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf)
+    return code

@@ -22,6 +22,7 @@ import logging
 import math
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
@@ -37,6 +38,7 @@ from .topology import convex_combination_twist
 __all__ = [
     "SimulationFault",
     "BackendState",
+    "ExtraColumns",
     "Backend",
     "FormationController",
     "ControlOutput",
@@ -56,6 +58,31 @@ class SimulationFault(RuntimeError):
         self.agent = agent
 
 
+class ExtraColumns(Mapping):
+    """Per-agent extra signals held as one (N, E) array: a read-only mapping name -> (N,) column.
+
+    A backend that returns its extras this way (same ``names`` every step) is
+    recorded with one array copy per step instead of one per signal.
+    ``index`` (name -> column) may be passed in to be built only once.
+    """
+
+    __slots__ = ("names", "values", "_index")
+
+    def __init__(self, names, values, index=None):
+        self.names = tuple(names)
+        self.values = values
+        self._index = index if index is not None else {nm: q for q, nm in enumerate(self.names)}
+
+    def __getitem__(self, name):
+        return self.values[:, self._index[name]]
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self):
+        return len(self.names)
+
+
 @dataclass
 class BackendState:
     """What a backend returns after each step.
@@ -67,8 +94,9 @@ class BackendState:
     xi : array, shape (N, 6) or None
         Measured body twists of the controlled frames, if the backend has them;
         ``None`` lets parents pass on the commands they were given (kinematic).
-    extras : dict of str -> array, shape (N,)
-        Backend-specific per-agent signals, recorded as extra CSV columns.
+    extras : mapping of str -> array, shape (N,)
+        Backend-specific per-agent signals, recorded as extra CSV columns: a
+        dict, or an :class:`ExtraColumns` (one array, recorded in one copy).
     """
 
     g: np.ndarray
@@ -304,6 +332,14 @@ def _reference_stepper(engine: str):
     return lambda g, xi, dt: g @ se3_exp(dt * xi)
 
 
+def _recorded_extras(extras: dict, block, names, rows: int) -> dict:
+    """The recorded extras as name -> (rows, N) contiguous arrays, in the backend's order."""
+    if block is None:
+        return {k: v[:rows] for k, v in extras.items()}
+    cols = np.ascontiguousarray(block[:rows].transpose(2, 0, 1))
+    return {nm: cols[q] for q, nm in enumerate(names)}
+
+
 def simulate(scenario, backend, progress: Callable[[int], None] | None = None, engine: str = "auto",
              on_step: Callable | None = None) -> Recording:
     """Run a scenario on a backend.
@@ -339,6 +375,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
     pe_all = np.zeros((K + 1, n))
     ae_all = np.zeros((K + 1, n))
     extras: dict = {}
+    block = block_names = None  # the extras of an ExtraColumns backend, (K + 1, N, E)
     ctrl = make_controller(scn, engine)
     rates = _SlotRates(scn) if scn.controller.prti_feedforward == "ideal" else None
     advance = _reference_stepper(engine)
@@ -360,10 +397,20 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
             act_all[k] = out.active
             pe_all[k] = out.pos_err_m
             ae_all[k] = out.att_err_rad
-            for name, val in state.extras.items():
-                if name not in extras:
-                    extras[name] = np.full((K + 1, n), np.nan)
-                extras[name][k] = val
+            ex = state.extras
+            if isinstance(ex, ExtraColumns) and (block is None or ex.names == block_names) and not extras:
+                if block is None:
+                    block_names = ex.names
+                    block = np.full((K + 1, n, len(block_names)), np.nan)
+                block[k] = ex.values
+            else:
+                if block is not None:  # the backend changed its form: one column array per signal from here on
+                    extras.update({nm: block[:, :, q].copy() for q, nm in enumerate(block_names)})
+                    block = None
+                for name, val in ex.items():
+                    if name not in extras:
+                        extras[name] = np.full((K + 1, n), np.nan)
+                    extras[name][k] = val
             rows = k + 1
             if on_step is not None:
                 on_step(k, ts[k], state, out)
@@ -393,7 +440,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
         active=act_all[:rows],
         pos_err_m=pe_all[:rows],
         att_err_rad=ae_all[:rows],
-        extras={k: v[:rows] for k, v in extras.items()},
+        extras=_recorded_extras(extras, block, block_names, rows),
         status=status,
         message=message,
         fault_agent=who,

@@ -48,12 +48,13 @@ from ..autopilot import Measurement, make_autopilot
 from ..formation import ideal_formation
 from ..frames import R_to_euler, ecef_to_ned_rotation, euler_to_R, geodetic_to_ecef, ned_to_geodetic
 from ..lie import cross3, se3_exp, se3_from_rp
-from ..sim import BackendState, SimulationFault
+from ..sim import BackendState, ExtraColumns, SimulationFault
 
 try:
     from .. import fastap as _fastap
+    from .. import jsbsim_direct as _direct
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _fastap = None
+    _fastap = _direct = None
 
 __all__ = ["JSBSimBackend", "carry_path_frame", "path_frame_update", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
 
@@ -96,6 +97,9 @@ EXTRA_COLUMNS = (
     "body_roll", "body_pitch", "body_yaw", "airspeed_mps", "alpha_rad", "beta_rad", "load_factor",
     "cmd_aileron", "cmd_elevator", "cmd_rudder", "cmd_throttle",
 )
+_EXTRA_INDEX = {name: q for q, name in enumerate(EXTRA_COLUMNS)}
+#: the read-out columns the fused kernels need, in fastap.C_V, C_EULER, ... order
+_FUSED_COLS = np.array([_VN, _PHI, _P, _ALPHA, _BETA, _NZ, _AGL, _GEAR, _VT], dtype=np.int64)
 
 
 def check_fdm_rate(scn) -> int:
@@ -150,8 +154,10 @@ class JSBSimBackend:
 
     name = "jsbsim"
 
-    def __init__(self, origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M), use_compiled: bool = True):
+    def __init__(self, origin=(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M), use_compiled: bool = True,
+                 direct_io: bool | None = None):
         self.use_compiled = use_compiled
+        self.direct_io = direct_io  # None: when fwformation.jsbsim_direct's checks pass (and not disabled)
         self.lat0 = math.radians(origin[0])
         self.lon0 = math.radians(origin[1])
         self.alt0 = float(origin[2])
@@ -233,6 +239,7 @@ class JSBSimBackend:
         self._getters = [[nd.get_double_value for nd in nodes] for nodes in self.nodes_r]
         self._setters = [[nd.set_double_value for nd in nodes] for nodes in self.nodes_w]
         self._runs = [fdm.run for fdm in self.fdms]
+        self._direct = self._open_direct_io()
         self.autopilot = make_autopilot(self.kind, gains, limits, trims, self.h)
         self.alpha_stall = np.array([float(af.limits.get("alpha_stall_rad", math.inf)) for af in self.airframes])
         self.overspeed = np.array([float(af.limits.get("overspeed_mps", 1.15 * af.envelope_mps[1])) for af in self.airframes])
@@ -256,9 +263,43 @@ class JSBSimBackend:
         return self._state(np.asarray(xi_ideal, dtype=float))
 
     # ----------------------------------------------------------- I/O
+    def _open_direct_io(self):
+        """(get address, set address, read nodes, write nodes) for compiled property I/O, or None."""
+        want = self.direct_io
+        if want is False or _direct is None or not self.fdms or (want is None and not _direct.enabled()):
+            return None
+        try:
+            dio = _direct.DirectIO(self.fdms[0])
+            try:
+                rptr, wptr = dio.pointers(self.nodes_r, self.nodes_w)
+            finally:
+                dio.close()
+        except _direct.DirectIOUnavailable as exc:
+            if want:
+                raise SimulationFault(f"direct JSBSim property I/O is not available: {exc}") from None
+            log.info("JSBSim property I/O through the Python bindings: %s", exc)
+            return None
+        return dio.get_fn, dio.set_fn, rptr, wptr
+
     def _read(self):
+        if self._direct is not None:
+            _direct.read_nodes(self._direct[0], self._direct[2], self.raw)
+            return
         # one list per aircraft from the bound getters (cheaper than item assignment per value)
         self.raw[:] = [[get() for get in getters] for getters in self._getters]
+
+    def _write_and_run(self):
+        if self._direct is not None:
+            _direct.write_nodes(self._direct[1], self._direct[3], self.surf)
+            for run in self._runs:
+                run()
+            return
+        for (sa, se, sr, st), s, run in zip(self._setters, self.surf.tolist(), self._runs):
+            sa(s[0])
+            se(s[1])
+            sr(s[2])
+            st(s[3])
+            run()
 
     def _v_ned(self):
         return self.raw[:, _VN:_VD + 1] * FT
@@ -282,6 +323,12 @@ class JSBSimBackend:
         commands = np.asarray(commands, dtype=float)
         cmd = commands[self.flown]
         h = self.h
+        if self._fast and self._direct is not None:
+            self._step_direct(cmd)
+            if self.virtual:
+                r = self.scn.dag.root
+                self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
+            return self._state(commands)
         wx = np.ascontiguousarray(cmd[:, 0])
         for _ in range(self.k):
             if self._fast:
@@ -292,12 +339,7 @@ class JSBSimBackend:
                 frame = self.R_path if self.kind == "path" else R_body
                 sc, _diag = self.autopilot.update(self._measurement(R_body), frame, cmd[:, :3], cmd[:, 3])
                 self.surf[:, 0], self.surf[:, 1], self.surf[:, 2], self.surf[:, 3] = sc.aileron, sc.elevator, sc.rudder, sc.throttle
-            for (sa, se, sr, st), s, run in zip(self._setters, self.surf.tolist(), self._runs):
-                sa(s[0])
-                se(s[1])
-                sr(s[2])
-                st(s[3])
-                run()
+            self._write_and_run()
             self._read()
             if self._fast:
                 _fastap.path_frame_update(self.raw, _VN, self.v_prev, self.a_est, self.R_path, wx, h, _ACCEL_TAU_S)
@@ -309,9 +351,30 @@ class JSBSimBackend:
             self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
         return self._state(commands)
 
+    def _step_direct(self, cmd):
+        """The k FDM steps of one control step with the path loop and the property I/O compiled:
+        per FDM step one compiled call and the FDMs' ``run()`` (fastap.direct_after_run)."""
+        get_fn, set_fn, rptr, wptr = self._direct
+        gains, lims, trims, integ = self._ap
+        raw, surf, a_est, R_path, h = self.raw, self.surf, self.a_est, self.R_path, self.h
+        _fastap.direct_autopilot_write(set_fn, wptr, raw, _FUSED_COLS, a_est, R_path, cmd, gains, lims, trims,
+                                       integ, h, surf)
+        runs = self._runs
+        last = self.k - 1
+        for s in range(self.k):
+            for run in runs:
+                run()
+            if _fastap.direct_after_run(get_fn, set_fn, rptr, wptr, raw, _FUSED_COLS, self.v_prev, a_est, R_path, h,
+                                        _ACCEL_TAU_S, self.alpha_stall, self.overspeed, cmd, gains, lims, trims,
+                                        integ, surf, s < last):
+                self._check_faults()  # the numpy checks say what and who
+
     def _check_faults(self):
-        if self._fast and _fastap.fault_scan(self.raw, _AGL, _GEAR, _ALPHA, _VT, self.alpha_stall, self.overspeed)[0] == 0:
-            return  # the compiled scan found nothing; the numpy checks below say what and who
+        code = 0
+        if self._fast:
+            code = _fastap.fault_scan(self.raw, _AGL, _GEAR, _ALPHA, _VT, self.alpha_stall, self.overspeed)[0]
+            if code == 0:
+                return  # the compiled scan found nothing; the numpy checks below say what and who
         r = self.raw
         ids = [self.scn.agents[i].id for i in self.flown]
         bad = ~np.all(np.isfinite(r), axis=1)
@@ -334,6 +397,8 @@ class JSBSimBackend:
         if fast.any():
             j = int(np.argmax(fast))
             raise SimulationFault(f"overspeed: airspeed {va[j]:.1f} m/s above {self.overspeed[j]:.1f} m/s", ids[j])
+        if code:  # pragma: no cover - the two scans test the same conditions
+            raise SimulationFault(f"the compiled fault scan reported fault {code} that the numpy checks do not see")
 
     def _state(self, commands):
         if self._fast:
@@ -377,8 +442,9 @@ class JSBSimBackend:
         g = np.empty((m, 4, 4))
         xi = np.empty((m, 6))
         ex = np.empty((m, len(EXTRA_COLUMNS)))
+        wx = commands[:, 0].copy() if m == n else commands[f, 0]
         _fastap.assemble_state(self.raw, _LAT, _LON, _H, _VN, _PHI, _P, _VT, _ALPHA, _BETA, _NZ,
-                               self.R_path, self.a_est, np.ascontiguousarray(commands[f, 0]), self.surf,
+                               self.R_path, self.a_est, wx, self.surf,
                                self._origin_ecef, self._ecef_to_ned, self.kind == "path", g, xi, ex)
         if m != n:  # a virtual root: scatter the aircraft among the agents
             g_all = np.zeros((n, 4, 4))
@@ -389,12 +455,12 @@ class JSBSimBackend:
             g_all[r] = self.g_virtual
             xi_all[r] = commands[r]
             g, xi, ex = g_all, xi_all, ex_all
-        extras = {c: ex[:, q] for q, c in enumerate(EXTRA_COLUMNS)}
         if self.scn.backend.parent_twist == "commanded":
             xi = None
-        return BackendState(g, xi, extras)
+        return BackendState(g, xi, ExtraColumns(EXTRA_COLUMNS, ex, _EXTRA_INDEX))
 
     def close(self):
         self.fdms = []
         self.nodes_r, self.nodes_w = [], []
         self._getters, self._setters, self._runs = [], [], []
+        self._direct = None
