@@ -21,6 +21,8 @@ nothing is lost).
 
 from __future__ import annotations
 
+import copy
+
 import logging
 import math
 import os
@@ -97,6 +99,23 @@ def available_airframes() -> list:
     return names
 
 
+_YAML_CACHE: dict = {}
+
+
+def _read_yaml(path: Path):
+    """An airframe's YAML, parsed once per process and file version (a 10-aircraft run asks 10 times;
+    a sweep's worker thousands): keyed by path, size and modification time."""
+    try:
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns)
+        if key not in _YAML_CACHE:
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when present: the same safe subset
+            _YAML_CACHE[key] = yaml.load(path.read_text(encoding="utf-8"), Loader=loader)  # noqa: S506 - a safe loader
+        return _YAML_CACHE[key]
+    except (OSError, yaml.YAMLError) as exc:
+        raise AirframeError(f"{path}: cannot read the airframe data: {exc}") from None
+
+
 def find_airframe(name: str) -> Airframe:
     """Locate an airframe by name and read its YAML data.
 
@@ -120,10 +139,7 @@ def find_airframe(name: str) -> Airframe:
     else:
         known = ", ".join(available_airframes()) or "none"
         raise AirframeError(f"unknown airframe {name!r} (known: {known})")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
-        raise AirframeError(f"{path}: cannot read the airframe data: {exc}") from None
+    data = copy.deepcopy(_read_yaml(path))
     for key in ("surfaces", "throttle", "limits", "autopilot"):
         if key not in (data or {}):
             raise AirframeError(f"{path}: missing section {key!r}")

@@ -340,8 +340,32 @@ def _recorded_extras(extras: dict, block, names, rows: int) -> dict:
     return {nm: cols[q] for q, nm in enumerate(names)}
 
 
+def _lane_ok(backend, ctrl, state) -> bool:
+    """Whether :func:`simulate` may hand the loop to :mod:`fwformation.fastlane`."""
+    if not getattr(backend, "lane_ready", False) or not isinstance(state.extras, ExtraColumns):
+        return False
+    try:
+        from .fastctrl import FastFormationController
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        return False
+    return type(ctrl) is FastFormationController
+
+
+def _lane_rates(scn, rates, n):
+    """``rates_at(k) -> (table, start)`` for the lane, from a :class:`_SlotRates` (or zeros)."""
+    if rates is None or rates.constant:
+        zeros = np.zeros((_SlotRates.CHUNK, n, 3))
+        return lambda k: (zeros, k)
+
+    def at(k):
+        rates.at(k)
+        return rates.table, rates.start
+
+    return at
+
+
 def simulate(scenario, backend, progress: Callable[[int], None] | None = None, engine: str = "auto",
-             on_step: Callable | None = None) -> Recording:
+             on_step: Callable | None = None, lane: bool | None = None) -> Recording:
     """Run a scenario on a backend.
 
     Parameters
@@ -357,6 +381,11 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
         :class:`SimulationFault` it raises ends the run like a backend's.
     engine : {"auto", "numba", "numpy"}
         Which implementation of the controller step to use (same results).
+    lane : bool, optional
+        ``None`` (default): hand the loop to :mod:`fwformation.fastlane`
+        (bit-identical, one compiled call per FDM step) when the backend
+        offers it (``lane_ready``), the controller is the compiled one and
+        there is no ``on_step``; ``False``: never.
 
     Returns
     -------
@@ -385,7 +414,17 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
     g_ref = scn.reference.g0.copy()
     try:
         state = backend.start(scn, initial_configurations(scn))
-        for k in range(K + 1):
+        laned = lane is not False and on_step is None and _lane_ok(backend, ctrl, state)
+        if laned:
+            from .fastlane import run_lane
+
+            block_names = state.extras.names
+            block = np.full((K + 1, n, len(block_names)), np.nan)
+            rows, err = run_lane(backend, ctrl, state, g_ref, xi_ref, _lane_rates(scn, rates, n),
+                                 (g_all, cmd_all, act_all, pe_all, ae_all, block), progress)
+            if err is not None:
+                raise err
+        for k in range(0 if laned else K + 1):  # the generic loop
             g = state.g
             # the sum is finite when every entry is (cheap); the exact test only if not
             if not math.isfinite(g.sum()) and not np.isfinite(g).all():

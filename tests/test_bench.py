@@ -78,10 +78,9 @@ def test_jsbsim_figures(bench):
     assert _positive(j["load_and_trim_s_per_aircraft"])
     for r in j["rows"]:
         assert _positive(r["bare_s_per_aircraft_step"])
-        if j["cosim_available"] and r["cosim_error"] is None:
-            assert _positive(r["cosim_s_per_aircraft_step"]) and _positive(r["cosim_over_bare"])
-        elif not j["cosim_available"]:
-            assert r["cosim_s_per_aircraft_step"] is None and "not yet merged" in j["cosim_note"]
+        assert j["cosim_available"] and r["cosim_error"] is None, r["cosim_error"]
+        for k in ("cosim_s_per_aircraft_step", "cosim_over_bare", "cosim_40hz_s_per_aircraft_step", "cosim_40hz_over_bare"):
+            assert _positive(r[k]), (r["n"], k, r[k])
 
 
 def test_swarm_generator_is_a_valid_feasible_scenario():

@@ -35,9 +35,9 @@ Sections
    aircraft.
 5. JSBSim: N = 1, 5, 10, 20 trimmed instances of ``aircraft/aerosonde`` at
    120 Hz, the cost of ``fdm.run()`` alone per aircraft-step (no project
-   code), and -- once ``fwformation.backends`` lists ``"jsbsim"`` -- the full
-   co-simulation's cost per aircraft-step (``simulate`` with that backend,
-   its ``start`` excluded) and the ratio co-sim / bare.
+   code), and the full co-simulation's cost per aircraft-step (``simulate``
+   with that backend, its ``start`` excluded; the controller at the FDM rate,
+   and at 40 Hz) and the ratios co-sim / bare.
 """
 
 from __future__ import annotations
@@ -387,15 +387,16 @@ class _TimedBackend:
         return getattr(self._inner, name)
 
 
-def _cosim(n, duration, repeats):
+def _cosim(n, duration, repeats, per_control=1):
     """Full co-simulation cost per aircraft-step, the backend's ``start`` (load,
     trim) excluded: ``simulate`` on a swarm of ``n`` Aerosondes at 120 Hz with
-    the controller at the FDM rate (dt = 1/120 s, as the bundled scenarios run
-    it at their 100 Hz). Returns (seconds per aircraft-step or None, note)."""
+    the controller every ``per_control`` FDM steps (1: at the FDM rate, as the
+    bundled scenarios run it at their 100 Hz; 3: a 40 Hz guidance loop).
+    Returns (seconds per aircraft-step, note)."""
     from fwformation.backends import get_backend
     from fwformation.sim import simulate
 
-    dt = 1.0 / JSBSIM_HZ
+    dt = per_control / JSBSIM_HZ
     steps = int(round(duration / dt))
     d = swarm_dict(n, duration=steps * dt, dt=dt, spacing=15.0, omega=(0.0, 0.0, 0.02), v=23.0,
                    leader_limits=(0.3, 20.0, 26.0), follower_limits=(0.5, 18.0, 32.0))
@@ -477,15 +478,19 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
         bare = med / (steps * n)
         row = {"n": n, "steps": steps, "runs": repeats, "bare_s_per_aircraft_step": bare,
                "bare_times_s": ts, "bare_cpu_s_per_aircraft_step": cpu / (steps * n),
-               "cosim_s_per_aircraft_step": None, "cosim_over_bare": None, "cosim_error": None}
+               "cosim_s_per_aircraft_step": None, "cosim_over_bare": None, "cosim_error": None,
+               "cosim_40hz_s_per_aircraft_step": None, "cosim_40hz_over_bare": None}
         if have:
             try:
                 co, _ = _cosim(n, cosim_duration, repeats)
-            except Exception as exc:  # the 6-DOF backend is young: report, do not die
+                co40, _ = _cosim(n, cosim_duration, repeats, per_control=3)
+            except Exception as exc:  # report, do not die
                 row["cosim_error"] = f"{type(exc).__name__}: {exc}"
             else:
                 row["cosim_s_per_aircraft_step"] = co
                 row["cosim_over_bare"] = co / bare
+                row["cosim_40hz_s_per_aircraft_step"] = co40
+                row["cosim_40hz_over_bare"] = co40 / bare
         rows.append(row)
     return {
         "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "straight and level, 25 m/s, 100 m",
@@ -563,13 +568,23 @@ def print_report(res: dict) -> None:
     if "jsbsim" in res:
         j = res["jsbsim"]
         print(f"5. JSBSim Aerosonde at {j['rate_hz']:g} Hz ({j['trim']}; load + trim {j['load_and_trim_s_per_aircraft']:.2f} s each)")
-        print(f"   {'N':>4} {'bare us/aircraft-step':>22} {'co-sim us/aircraft-step':>24} {'co-sim/bare':>12}")
+        print("   us per aircraft-step; co-sim = simulate() with the controller at 120 Hz (every FDM step)")
+        print("   and at 40 Hz (every 3rd), start-up excluded; ratios to the bare fdm.run() loop")
+        print(f"   {'N':>4} {'bare':>8} {'co-sim 120 Hz':>14} {'ratio':>7} {'co-sim 40 Hz':>13} {'ratio':>7}")
         for r in j["rows"]:
             if r["cosim_s_per_aircraft_step"] is None:
-                co, ratio = j["cosim_note"] or ("error (see JSON)" if r.get("cosim_error") else "n/a"), ""
-            else:
-                co, ratio = f"{r['cosim_s_per_aircraft_step'] * 1e6:.1f}", f"{r['cosim_over_bare']:.2f}"
-            print(f"   {r['n']:4d} {r['bare_s_per_aircraft_step'] * 1e6:22.1f} {co:>24} {ratio:>12}")
+                co = j["cosim_note"] or ("error (see JSON)" if r.get("cosim_error") else "n/a")
+                print(f"   {r['n']:4d} {r['bare_s_per_aircraft_step'] * 1e6:8.1f} {co:>14}")
+                continue
+            print(f"   {r['n']:4d} {r['bare_s_per_aircraft_step'] * 1e6:8.1f} {r['cosim_s_per_aircraft_step'] * 1e6:14.1f}"
+                  f" {r['cosim_over_bare']:7.2f} {r['cosim_40hz_s_per_aircraft_step'] * 1e6:13.1f}"
+                  f" {r['cosim_40hz_over_bare']:7.2f}")
+        r10 = [r for r in j["rows"] if r["n"] == 10 and r["cosim_over_bare"] is not None]
+        if r10:
+            v = r10[0]["cosim_over_bare"]
+            print(f"   target co-sim/bare <= {TARGET_COSIM_OVER_BARE} at N = 10 (controller at 120 Hz): "
+                  f"{'met' if v <= TARGET_COSIM_OVER_BARE else 'MISSED'} ({v:.2f}; at 40 Hz "
+                  f"{r10[0]['cosim_40hz_over_bare']:.2f})")
         print()
 
 

@@ -53,8 +53,9 @@ from ..sim import BackendState, ExtraColumns, SimulationFault
 try:
     from .. import fastap as _fastap
     from .. import jsbsim_direct as _direct
+    from ..fastctrl import integrate_one as _integrate_one
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _fastap = _direct = None
+    _fastap = _direct = _integrate_one = None
 
 __all__ = ["JSBSimBackend", "carry_path_frame", "path_frame_update", "ORIGIN_LAT_DEG", "ORIGIN_LON_DEG", "ORIGIN_ALT_M", "TURBULENCE_SETTINGS", "check_fdm_rate"]
 
@@ -100,6 +101,8 @@ EXTRA_COLUMNS = (
 _EXTRA_INDEX = {name: q for q, name in enumerate(EXTRA_COLUMNS)}
 #: the read-out columns the fused kernels need, in fastap.C_V, C_EULER, ... order
 _FUSED_COLS = np.array([_VN, _PHI, _P, _ALPHA, _BETA, _NZ, _AGL, _GEAR, _VT], dtype=np.int64)
+#: the read-out columns fastap.assemble_state takes, in its argument order
+_STATE_COLS = np.array([_LAT, _LON, _H, _VN, _PHI, _P, _VT, _ALPHA, _BETA, _NZ], dtype=np.int64)
 
 
 def check_fdm_rate(scn) -> int:
@@ -258,6 +261,9 @@ class JSBSimBackend:
         # the compiled path loop (same numbers as autopilot.PathAutopilot, tests/test_fastap.py)
         self._fast = self.kind == "path" and _fastap is not None and self.use_compiled
         self._ap = _fastap.pack_gains(self.autopilot) if self._fast else None
+        # what fwformation.fastlane needs: the compiled path loop with the compiled property I/O
+        self.lane_ready = self._fast and self._direct is not None
+        self.cols_fused, self.cols_state, self.tau_s = _FUSED_COLS, _STATE_COLS, _ACCEL_TAU_S
         log.info("JSBSim backend: %d aircraft, %g Hz, %d FDM steps per control step, inner loop %s",
                  m, spec.fdm_hz, self.k, self.kind)
         return self._state(np.asarray(xi_ideal, dtype=float))
@@ -325,9 +331,7 @@ class JSBSimBackend:
         h = self.h
         if self._fast and self._direct is not None:
             self._step_direct(cmd)
-            if self.virtual:
-                r = self.scn.dag.root
-                self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
+            self._advance_virtual(commands)
             return self._state(commands)
         wx = np.ascontiguousarray(cmd[:, 0])
         for _ in range(self.k):
@@ -346,10 +350,17 @@ class JSBSimBackend:
             else:
                 path_frame_update(self._v_ned(), self.v_prev, self.a_est, self.R_path, cmd[:, 0], h)
             self._check_faults()
+        self._advance_virtual(commands)
+        return self._state(commands)
+
+    def _advance_virtual(self, commands):
+        """A virtual root flies its command kinematically (compiled: the closed form fastlane uses too)."""
         if self.virtual:
             r = self.scn.dag.root
-            self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
-        return self._state(commands)
+            if self._fast:
+                self.g_virtual = _integrate_one(self.g_virtual, commands[r], self.dt)
+            else:
+                self.g_virtual = self.g_virtual @ se3_exp(self.dt * commands[r])
 
     def _step_direct(self, cmd):
         """The k FDM steps of one control step with the path loop and the property I/O compiled:
@@ -464,3 +475,4 @@ class JSBSimBackend:
         self.nodes_r, self.nodes_w = [], []
         self._getters, self._setters, self._runs = [], [], []
         self._direct = None
+        self.lane_ready = False

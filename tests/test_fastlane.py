@@ -1,0 +1,103 @@
+"""The JSBSim fast lane (fwformation.fastlane) records exactly what simulate's generic loop records.
+
+Same kernels in the same order on a deterministic FDM: every recorded number
+must be bit-identical, for the configurations the lane handles (commanded or
+measured parent twists, an aircraft or a virtual root, several FDM steps per
+control step, a time-varying reference whose slot-rate table is refilled
+mid-run) and for a run that ends in a fault.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+pytest.importorskip("numba")
+
+from fwformation import sim  # noqa: E402
+from fwformation.backends.jsbsim import JSBSimBackend  # noqa: E402
+from fwformation.scenario import load_scenario  # noqa: E402
+
+from helpers import THREE, write  # noqa: E402
+
+TURNING = THREE.replace("  omega: [-0.008, 0.0, 0.08]", "  omega: [-0.008, 0.0, '0.08 + 0.02*sin(0.5*t)']")
+
+
+def _both(scn, monkeypatch=None):
+    used = []
+    orig = sim._lane_ok
+
+    def spy(backend, ctrl, state):
+        ok = orig(backend, ctrl, state)
+        used.append(ok)
+        return ok
+
+    sim._lane_ok = spy
+    try:
+        generic = sim.simulate(scn, JSBSimBackend(), lane=False)
+        laned = sim.simulate(scn, JSBSimBackend())
+    finally:
+        sim._lane_ok = orig
+    assert used == [True], "the lane was not taken"
+    return generic, laned
+
+
+def _identical(a, b):
+    assert (a.status, a.message, a.fault_agent, a.n_rows) == (b.status, b.message, b.fault_agent, b.n_rows)
+    assert np.array_equal(a.t, b.t)
+    for name in ("g", "cmd", "active", "pos_err_m", "att_err_rad"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert list(a.extras) == list(b.extras)
+    for name in a.extras:
+        assert np.array_equal(a.extras[name], b.extras[name], equal_nan=True), name
+
+
+@pytest.mark.parametrize("text", [
+    THREE,
+    THREE.replace("inner_loop: path}", "inner_loop: path, leader: virtual, parent_twist: measured}"),
+    THREE.replace("fdm_hz: 100,", "fdm_hz: 150,"),  # three FDM steps per control step
+], ids=["commanded", "virtual-measured", "k3"])
+def test_lane_is_bit_identical_to_the_generic_loop(tmp_path, text):
+    scn = load_scenario(write(tmp_path, text)).with_duration(1.5)
+    a, b = _both(scn)
+    assert a.status == "ok" and a.n_rows == 76
+    _identical(a, b)
+
+
+def test_lane_refills_the_slot_rate_table(tmp_path, monkeypatch):
+    monkeypatch.setattr(sim._SlotRates, "CHUNK", 7)  # a refill every 7 steps
+    scn = load_scenario(write(tmp_path, TURNING)).with_duration(1.0)
+    assert not scn.reference.is_constant(scn.duration_s)
+    a, b = _both(scn)
+    assert a.status == "ok" and np.abs(a.cmd[:, 0, 2] - 0.08).max() > 1e-3  # the reference does turn
+    _identical(a, b)
+
+
+def test_lane_ends_on_a_fault_with_the_same_rows_and_message(tmp_path, monkeypatch):
+    orig = JSBSimBackend.start
+
+    def start(self, scn, g0):
+        st = orig(self, scn, g0)
+        self.alpha_stall[1] = 0.0  # F1 "stalls" as soon as its alpha is positive
+        return st
+
+    monkeypatch.setattr(JSBSimBackend, "start", start)
+    scn = load_scenario(write(tmp_path, THREE)).with_duration(1.0)
+    a, b = _both(scn)
+    assert a.status == "fault" and a.fault_agent == "F1" and "stalled" in a.message
+    _identical(a, b)
+
+
+def test_no_lane_with_an_on_step_hook_or_the_numpy_engine(tmp_path):
+    scn = load_scenario(write(tmp_path, THREE)).with_duration(0.2)
+    seen = []
+    orig = sim._lane_ok
+    sim._lane_ok = lambda *a: seen.append(orig(*a)) or seen[-1]
+    try:
+        rec = sim.simulate(scn, JSBSimBackend(), on_step=lambda *a: None)
+        assert rec.status == "ok" and seen == []  # not even asked
+        rec = sim.simulate(scn, JSBSimBackend(), engine="numpy")
+        assert rec.status == "ok" and seen == [False]
+    finally:
+        sim._lane_ok = orig
