@@ -257,7 +257,7 @@ def fault_scan(raw, c_agl, c_gear, c_alpha, c_vt, alpha_stall, overspeed):
 
 # ------------------------------------------------------------------ one call per FDM step (direct property I/O)
 #: positions in the ``cols`` argument of the fused kernels below (the backend fills it from its layout)
-C_V, C_EULER, C_PQR, C_ALPHA, C_BETA, C_NZ, C_AGL, C_GEAR, C_VT = range(9)
+C_V, C_EULER, C_PQR, C_ALPHA, C_BETA, C_NZ, C_AGL, C_GEAR, C_VT = range(9)  # C_AGL: the h-sl column
 
 
 @njit(cache=True)

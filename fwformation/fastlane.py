@@ -27,16 +27,21 @@ the bindings turn a C++ exception into a Python one.
 from __future__ import annotations
 
 import math
+from time import perf_counter
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
+from numba.extending import intrinsic
 
 from .fastap import (C_V, assemble_state, direct_autopilot_write, direct_after_run)
 from .fastctrl import _integrate_one, _step
 
-__all__ = ["run_lane", "LANE_OK", "LANE_DONE", "LANE_BACKEND_FAULT", "LANE_NOT_FINITE", "LANE_INFEASIBLE"]
+__all__ = ["run_lane"]
 
-LANE_OK, LANE_DONE, LANE_BACKEND_FAULT, LANE_NOT_FINITE, LANE_INFEASIBLE = 0, 1, 2, 3, 4
+# what the compiled calls return: go on (an FDM step inside a control step, or a step begun), the last row
+# is recorded, a backend fault, a non-finite state, an infeasible slot, a control step completed and the
+# next one begun, the slot-rate table must be refilled before the next step begins
+LANE_OK, LANE_DONE, LANE_BACKEND_FAULT, LANE_NOT_FINITE, LANE_INFEASIBLE, LANE_ROW, LANE_REFILL = range(7)
 
 # ctr (int64): step k, substep s, rows recorded, FDM steps per control step, last step K, rates table start,
 # agent of a fault, root, path mode, measured parent twists, virtual root
@@ -147,10 +152,11 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
     ctr[_K] = k + 1
     ctr[_S] = 0
     if ctr[_K] - ctr[_RSTART] >= rates.shape[0]:
-        return LANE_OK  # the caller refills the slot-rate table, then calls _begin_step
-    return _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
+        return LANE_REFILL  # the caller refills the slot-rate table, then calls _begin_step
+    code = _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                        cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all)
+    return LANE_ROW if code == LANE_OK else code
 
 
 @njit(cache=True, error_model="numpy")
@@ -167,6 +173,135 @@ def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, 
     return LANE_OK
 
 
+# ------------------------------------------------------------------ the entry points, called through ctypes
+# Numba's dispatcher checks the type of every argument on every call: about 90 ns an array, 4 µs for
+# _tick's 51, as much as a tenth of the whole step at N = 10. The entry points below are C functions
+# (numba.cfunc) of one argument, the address of a table that describes every array once for the run:
+# per argument five int64 slots, (data address, shape...), in _tick's order. One call costs ~0.3 µs.
+_KINDS = ("i1 f1 s s i2 i2 f2 i1 i1 f2 f2 f3 f1 f1 f2 f2 f2 f2 f2 f2 i1 f1 f2 f3 f2 f2 f2 "
+          "i1 i2 f2 i1 f1 f3 f3 f2 f2 b1 f1 f1 f3 f2 f3 f3 f2 f2 f4 f3 b2 f2 f2 f3").split()
+_SLOT = 5
+_RATES_ARG = 41  # the slot-rate table: replaced when it is refilled
+_DTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_}
+
+
+def _pointer_intrinsic(numba_type):
+    @intrinsic
+    def as_pointer(typingctx, addr):
+        sig = types.CPointer(numba_type)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_data_type(numba_type).as_pointer())
+
+        return sig, codegen
+
+    return as_pointer
+
+
+_f64p = _pointer_intrinsic(types.float64)
+_i64p = _pointer_intrinsic(types.int64)
+_b8p = _pointer_intrinsic(types.boolean)
+
+
+@njit(cache=True)
+def _f1(t, a):
+    o = _SLOT * a
+    return carray(_f64p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True)
+def _f2(t, a):
+    o = _SLOT * a
+    return carray(_f64p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True)
+def _f3(t, a):
+    o = _SLOT * a
+    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3]))
+
+
+@njit(cache=True)
+def _f4(t, a):
+    o = _SLOT * a
+    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3], t[o + 4]))
+
+
+@njit(cache=True)
+def _i1(t, a):
+    o = _SLOT * a
+    return carray(_i64p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True)
+def _i2(t, a):
+    o = _SLOT * a
+    return carray(_i64p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True)
+def _b1(t, a):
+    o = _SLOT * a
+    return carray(_b8p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True)
+def _b2(t, a):
+    o = _SLOT * a
+    return carray(_b8p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True)
+def _table(addr):
+    return carray(_i64p(addr), (_SLOT * 51,))
+
+
+@cfunc(types.int64(types.int64), cache=True, error_model="numpy")
+def _tick_c(addr):
+    t = _table(addr)
+    return _tick(_i1(t, 0), _f1(t, 1), t[_SLOT * 2], t[_SLOT * 3], _i2(t, 4), _i2(t, 5), _f2(t, 6), _i1(t, 7),
+                 _i1(t, 8), _f2(t, 9), _f2(t, 10), _f3(t, 11), _f1(t, 12), _f1(t, 13), _f2(t, 14), _f2(t, 15),
+                 _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19), _i1(t, 20), _f1(t, 21), _f2(t, 22), _f3(t, 23),
+                 _f2(t, 24), _f2(t, 25), _f2(t, 26), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31),
+                 _f3(t, 32), _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
+                 _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46), _b2(t, 47),
+                 _f2(t, 48), _f2(t, 49), _f3(t, 50))
+
+
+@cfunc(types.int64(types.int64), cache=True, error_model="numpy")
+def _begin_c(addr):
+    t = _table(addr)
+    return _begin_step(_i1(t, 0), _f1(t, 1), t[_SLOT * 3], _i2(t, 5), _f2(t, 6), _i1(t, 7), _f2(t, 10),
+                       _f3(t, 11), _f2(t, 14), _f2(t, 15), _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19),
+                       _i1(t, 20), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31), _f3(t, 32),
+                       _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
+                       _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46),
+                       _b2(t, 47), _f2(t, 48), _f2(t, 49), _f3(t, 50))
+
+
+def _fill_slot(tab, a, kind, x):
+    """Describe argument ``a`` (an array of ``kind``, or an address for ``s``) in the table."""
+    o = _SLOT * a
+    if kind == "s":
+        tab[o] = int(x)
+        return
+    want = _DTYPES[kind[0]]
+    if x.dtype != want or x.ndim != int(kind[1]) or not x.flags.c_contiguous:
+        raise TypeError(f"fast lane argument {a}: want a C-contiguous {want.__name__} array of {kind[1]} "
+                        f"dimensions, got {x.dtype} {x.shape} (contiguous: {x.flags.c_contiguous})")
+    tab[o] = x.ctypes.data
+    tab[o + 1:o + 1 + x.ndim] = x.shape
+
+
+def _argument_table(args) -> np.ndarray:
+    if len(args) != len(_KINDS):
+        raise TypeError(f"fast lane: {len(args)} arguments for {len(_KINDS)}")
+    tab = np.zeros(_SLOT * len(_KINDS), dtype=np.int64)
+    for a, (kind, x) in enumerate(zip(_KINDS, args)):
+        _fill_slot(tab, a, kind, x)
+    return tab
+
+
 def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
     """Fly the whole run in the lane; returns ``(rows recorded, error)``.
 
@@ -179,6 +314,8 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
     ``(g_all, cmd_all, act_all, pe_all, ae_all, ex_all)``, filled row by row.
     ``error`` is None, the :class:`~fwformation.sim.SimulationFault` that ended
     the run, or the KeyboardInterrupt; the rows recorded before it are kept.
+    Afterwards ``backend.lane_times`` holds the wall time spent in the FDMs'
+    ``run()`` calls and in the compiled calls, and the FDM steps flown.
     """
     from .sim import SimulationFault
 
@@ -205,28 +342,43 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
     cl = (ctrl.order, ctrl._ia, ctrl._fa, ctrl._cfg.copy(), ctrl._cf, ctrl._R_prev.copy(), np.zeros((n, 3, 3)),
           np.zeros((n, 6)), np.zeros((n, 6)), np.zeros(n, dtype=np.bool_), np.zeros(n), np.zeros(n))
     g_ref = np.array(g_ref, dtype=np.float64).reshape(1, 4, 4)
-    bk = (be.raw, be.cols_fused, be.cols_state, be.v_prev, be.a_est, be.R_path, be.alpha_stall, be.overspeed,
-          gains, lims, trims, integ, be.surf, cmd_f, flown, be._origin_ecef, be._ecef_to_ned, g_m, xi_m, ex_m, g_virtual)
-    head = (be.raw, be.cols_fused, be.a_est, be.R_path, gains, lims, trims, integ, be.surf, cmd_f, flown)
-
-    def begin():
-        return _begin_step(ctr, fpar, set_fn, wptr, *head, *cl, g_ref, xi_ref, table, g, xi, ex, *rec)
-
+    c64 = np.ascontiguousarray
+    table = c64(table, dtype=np.float64)
+    args = [ctr, fpar, get_fn, set_fn, rptr, wptr, be.raw, be.cols_fused, be.cols_state, be.v_prev, be.a_est,
+            be.R_path, be.alpha_stall, be.overspeed, gains, lims, trims, integ, be.surf, cmd_f, flown,
+            c64(be._origin_ecef, dtype=np.float64), c64(be._ecef_to_ned, dtype=np.float64), g_m, xi_m, ex_m, g_virtual,
+            *cl, g_ref, c64(xi_ref, dtype=np.float64), table, g, xi, ex, *rec]
+    tab = _argument_table(args)  # args keeps every array alive while the table points at it
+    addr = int(tab.ctypes.data)
+    tick, begin = _tick_c.ctypes, _begin_c.ctypes
     runs = be._runs
+    t_run = t_tick = 0.0  # where the time goes (three clock reads per FDM step, ~0.1 µs): backend.lane_times
     try:
-        code = begin()
-        done = int(ctr[_ROWS])
+        code = begin(addr)
+        done = next_report = int(ctr[_ROWS])
+        next_report += 100
         while code == LANE_OK:
+            t0 = perf_counter()
             for run in runs:
                 run()
-            code = _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, *bk, *cl, g_ref, xi_ref, table, g, xi, ex, *rec)
-            if code == LANE_OK and ctr[_S] == 0 and ctr[_K] - ctr[_RSTART] >= table.shape[0]:
+            t1 = perf_counter()
+            code = tick(addr)
+            t_tick += perf_counter() - t1
+            t_run += t1 - t0
+            if code == LANE_OK:  # the next FDM step of this control step
+                continue
+            if code == LANE_REFILL:
                 table, start = rates_at(int(ctr[_K]))
+                table = args[_RATES_ARG] = c64(table, dtype=np.float64)
+                _fill_slot(tab, _RATES_ARG, _KINDS[_RATES_ARG], table)
                 ctr[_RSTART] = start
-                code = begin()
-            if progress is not None and ctr[_ROWS] - done >= 100:
-                progress(int(ctr[_ROWS] - done))
+                code = begin(addr)
+            elif code == LANE_ROW:
+                code = LANE_OK
+            if progress is not None and ctr[_ROWS] >= next_report:
+                progress(int(ctr[_ROWS]) - done)
                 done = int(ctr[_ROWS])
+                next_report = done + 100
         if code == LANE_BACKEND_FAULT:
             be._check_faults()  # raises, saying what and who
         ids = be.scn.dag.ids
@@ -238,4 +390,6 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
                 ids[int(ctr[_WHO])])
     except (SimulationFault, KeyboardInterrupt) as exc:
         return int(ctr[_ROWS]), exc
+    finally:
+        be.lane_times = {"run_s": t_run, "tick_s": t_tick, "fdm_steps": int(ctr[_K]) * be.k + int(ctr[_S])}
     return int(ctr[_ROWS]), None

@@ -47,6 +47,23 @@ import signal
 import sys
 import time
 
+from .fdm_layout import ALPHA as _ALPHA
+from .fdm_layout import BETA as _BETA
+from .fdm_layout import GEAR as _GEAR
+from .fdm_layout import LAT as _LAT
+from .fdm_layout import LON as _LON
+from .fdm_layout import NZ as _NZ
+from .fdm_layout import PHI as _PHI
+from .fdm_layout import PSI as _PSI
+from .fdm_layout import READ as _READ
+from .fdm_layout import VN as _VN
+from .fdm_layout import VT as _VT
+from .fdm_layout import WRITE as _WRITE
+from .fdm_layout import H as _H
+from .fdm_layout import P as _P
+
+_AGL = _H  # the ground is at sea level (fwformation.fdm_layout)
+
 log = logging.getLogger(__name__)
 
 __all__ = ["add_parser", "cmd_vehicle", "MavlinkVehicle"]
@@ -102,7 +119,6 @@ class MavlinkVehicle:
 
         from .airframe import load_fdm, trim_level
         from .autopilot import make_autopilot
-        from .backends.jsbsim import _READ, _WRITE
         from .frames import ned_to_geodetic
 
         self.np = np
@@ -153,18 +169,18 @@ class MavlinkVehicle:
     def v_ned(self):
         from .airframe import FT
 
-        return self.raw[4:7] * FT
+        return self.raw[_VN:_VN + 3] * FT
 
     def R_body(self):
         from .frames import euler_to_R
 
-        return euler_to_R(self.raw[7], self.raw[8], self.raw[9])
+        return euler_to_R(self.raw[_PHI], self.raw[_PHI + 1], self.raw[_PHI + 2])
 
     def position(self):
         from .airframe import FT
         from .frames import ecef_to_ned, geodetic_to_ecef
 
-        return ecef_to_ned(geodetic_to_ecef(self.raw[0], self.raw[1], self.raw[2] * FT), self.lat0, self.lon0, self.alt0)
+        return ecef_to_ned(geodetic_to_ecef(self.raw[_LAT], self.raw[_LON], self.raw[_H] * FT), self.lat0, self.lon0, self.alt0)
 
     # ------------------------------------------------------------ link
     def handle(self, msg, now_t):
@@ -237,23 +253,23 @@ class MavlinkVehicle:
             if name == "HEARTBEAT":
                 mav.heartbeat_send(1, 0, 1 | 128 | 8, self.custom_mode, 4)  # FIXED_WING, GENERIC, custom|armed|guided, ACTIVE
             elif name == "ATTITUDE_QUATERNION":
-                q = euler_to_quat(r[7], r[8], r[9])
-                mav.attitude_quaternion_send(ms, q[0], q[1], q[2], q[3], r[10], r[11], r[12])
+                q = euler_to_quat(r[_PHI], r[_PHI + 1], r[_PHI + 2])
+                mav.attitude_quaternion_send(ms, q[0], q[1], q[2], q[3], r[_P], r[_P + 1], r[_P + 2])
             elif name == "LOCAL_POSITION_NED":
                 p = self.position()
                 v = self.v_ned()
                 mav.local_position_ned_send(ms, p[0], p[1], p[2], v[0], v[1], v[2])
             elif name == "GLOBAL_POSITION_INT":
                 v = self.v_ned()
-                h = r[2] * FT
-                hdg = int(round(math.degrees(r[9]) % 360.0 * 100)) % 36000
-                mav.global_position_int_send(ms, int(round(math.degrees(r[0]) * 1e7)), int(round(math.degrees(r[1]) * 1e7)),
-                                             int(round(h * 1000)), int(round(r[3] * FT * 1000)),
+                h = r[_H] * FT
+                hdg = int(round(math.degrees(r[_PSI]) % 360.0 * 100)) % 36000
+                mav.global_position_int_send(ms, int(round(math.degrees(r[_LAT]) * 1e7)), int(round(math.degrees(r[_LON]) * 1e7)),
+                                             int(round(h * 1000)), int(round(r[_AGL] * FT * 1000)),
                                              int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg)
             elif name == "VFR_HUD":
                 v = self.v_ned()
-                mav.vfr_hud_send(float(r[13] * FT), float(np.hypot(v[0], v[1])), int(round(math.degrees(r[9]) % 360.0)) % 360,
-                                 int(round(100 * self.surf[3])), float(r[2] * FT), float(-v[2]))
+                mav.vfr_hud_send(float(r[_VT] * FT), float(np.hypot(v[0], v[1])), int(round(math.degrees(r[_PSI]) % 360.0)) % 360,
+                                 int(round(100 * self.surf[3])), float(r[_H] * FT), float(-v[2]))
 
     # ------------------------------------------------------------ one FDM step
     def _commands(self):
@@ -288,9 +304,9 @@ class MavlinkVehicle:
         r = self.raw
         omega, v_cmd, thrust = self._commands()
         R_body = self.R_body()
-        meas = Measurement(v_ned=self.v_ned()[None], a_ned=self.a_est[None], R_body=R_body[None], pqr=r[None, 10:13],
-                           airspeed=np.array([r[13] * 0.3048]), alpha=np.array([r[14]]), beta=np.array([r[15]]),
-                           nz=np.array([r[16]]))
+        meas = Measurement(v_ned=self.v_ned()[None], a_ned=self.a_est[None], R_body=R_body[None], pqr=r[None, _P:_P + 3],
+                           airspeed=np.array([r[_VT] * 0.3048]), alpha=np.array([r[_ALPHA]]), beta=np.array([r[_BETA]]),
+                           nz=np.array([r[_NZ]]))
         sc, _ = self.ap.update(meas, self.R_path[None], np.asarray(omega, dtype=float)[None], np.array([v_cmd]))
         self.surf[:] = (sc.aileron[0], sc.elevator[0], sc.rudder[0], sc.throttle[0] if thrust is None else thrust)
         for nd, val in zip(self.nw, self.surf):
@@ -309,10 +325,10 @@ class MavlinkVehicle:
         r = self.raw
         if not self.np.all(self.np.isfinite(r)):
             raise RuntimeError("the JSBSim state is not finite (NaN)")
-        if r[3] * 0.3048 <= 0.0 or r[17] != 0.0:
-            raise RuntimeError(f"hit the ground (altitude above ground {r[3] * 0.3048:.1f} m)")
-        if r[14] > self.alpha_stall:
-            raise RuntimeError(f"stalled: alpha = {math.degrees(r[14]):.1f} deg")
+        if r[_AGL] * 0.3048 <= 0.0 or r[_GEAR] != 0.0:
+            raise RuntimeError(f"hit the ground (altitude above ground {r[_AGL] * 0.3048:.1f} m)")
+        if r[_ALPHA] > self.alpha_stall:
+            raise RuntimeError(f"stalled: alpha = {math.degrees(r[_ALPHA]):.1f} deg")
 
 
 def _start_point(args):

@@ -13,7 +13,7 @@ jsbsim = pytest.importorskip("jsbsim")
 
 from fwformation.airframe import FT, find_airframe, load_fdm, trim_level  # noqa: E402
 from fwformation.backends import get_backend  # noqa: E402
-from fwformation.backends.jsbsim import _READ  # noqa: E402
+from fwformation.backends.jsbsim import _H, _READ  # noqa: E402
 from fwformation.formation import initial_configurations  # noqa: E402
 from fwformation.scenario import load_scenario  # noqa: E402
 from fwformation.sim import simulate  # noqa: E402
@@ -63,6 +63,9 @@ def test_node_cache_reads_what_the_string_api_reads(tmp_path):
         for j, fdm in enumerate(be.fdms):
             for c, prop in enumerate(_READ):
                 assert be.raw[j, c] == fdm[prop], prop
+            # the ground is at sea level: the h-sl column stands for JSBSim's (costlier) altitude above ground
+            assert fdm["position/terrain-elevation-asl-ft"] == pytest.approx(0.0, abs=1e-6)
+            assert fdm["position/h-agl-ft"] == pytest.approx(be.raw[j, _H], abs=0.01)  # 3 mm (0.7 mm seen)
     finally:
         be.close()
 

@@ -43,6 +43,7 @@ import math
 
 import numpy as np
 
+from .. import fdm_layout as _layout
 from ..airframe import FT, AirframeError, find_airframe, load_fdm, trim_level
 from ..autopilot import Measurement, make_autopilot
 from ..formation import ideal_formation
@@ -70,28 +71,10 @@ ORIGIN_ALT_M = 0.0
 #: (wind speed at 20 ft AGL in ft/s, probability-of-exceedance index), JSBSim FGWinds docs
 TURBULENCE_SETTINGS = {"none": None, "light": (25.0, 3), "moderate": (50.0, 4), "severe": (75.0, 6)}
 
-_READ = (
-    "position/lat-geod-rad",
-    "position/long-gc-rad",
-    "position/h-sl-ft",
-    "position/h-agl-ft",
-    "velocities/v-north-fps",
-    "velocities/v-east-fps",
-    "velocities/v-down-fps",
-    "attitude/phi-rad",
-    "attitude/theta-rad",
-    "attitude/psi-rad",
-    "velocities/p-rad_sec",
-    "velocities/q-rad_sec",
-    "velocities/r-rad_sec",
-    "velocities/vt-fps",
-    "aero/alpha-rad",
-    "aero/beta-rad",
-    "accelerations/Nz",
-    "forces/fbz-gear-lbs",
-)
-_LAT, _LON, _H, _AGL, _VN, _VE, _VD, _PHI, _THE, _PSI, _P, _Q, _R, _VT, _ALPHA, _BETA, _NZ, _GEAR = range(len(_READ))
-_WRITE = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm")
+# the read-out layout (fwformation.fdm_layout); the ground is at sea level, so AGL is the h-sl column
+_READ, _WRITE = _layout.READ, _layout.WRITE
+_LAT, _LON, _H, _VN, _VE, _VD, _PHI, _THE, _PSI, _P, _Q, _R, _VT, _ALPHA, _BETA, _NZ, _GEAR = range(len(_READ))
+_AGL = _H
 _ACCEL_TAU_S = 0.05  # low-pass of the finite-difference acceleration
 
 EXTRA_COLUMNS = (
@@ -222,6 +205,9 @@ class JSBSimBackend:
                 fdm["atmosphere/turb-type"] = 3
                 fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = turb[0]
                 fdm["atmosphere/turbulence/milspec/severity"] = turb[1]
+            if abs(fdm[_layout.TERRAIN]) > 1e-3:  # the AGL column is h-sl (fwformation.fdm_layout)
+                raise SimulationFault(f"{aid} ({name}): terrain elevation {fdm[_layout.TERRAIN]:g} ft: only "
+                                      "JSBSim's default ground at sea level is supported", aid)
             pm = fdm.get_property_manager()
             self.nodes_r.append([pm.get_node(p, False) for p in _READ])
             self.nodes_w.append([pm.get_node(p, False) for p in _WRITE])
