@@ -101,3 +101,27 @@ def test_no_lane_with_an_on_step_hook_or_the_numpy_engine(tmp_path):
         assert rec.status == "ok" and seen == [False]
     finally:
         sim._lane_ok = orig
+
+
+def test_ctrl_c_in_the_lane_keeps_the_rows_like_the_generic_loop(tmp_path, monkeypatch):
+    orig = JSBSimBackend.start
+
+    def start(self, scn, g0):
+        st = orig(self, scn, g0)
+        calls = {"n": 0}
+        first = self._runs[0]
+
+        def run():
+            calls["n"] += 1
+            if calls["n"] == 40:  # the 40th FDM step of the first aircraft
+                raise KeyboardInterrupt
+            return first()
+
+        self._runs = [run] + self._runs[1:]
+        return st
+
+    monkeypatch.setattr(JSBSimBackend, "start", start)
+    scn = load_scenario(write(tmp_path, THREE)).with_duration(1.0)
+    a, b = _both(scn)
+    assert a.status == "interrupted" and a.n_rows == 20  # 2 FDM steps a control step: rows 0..19, step 19 unfinished
+    _identical(a, b)
