@@ -79,7 +79,8 @@ def test_jsbsim_figures(bench):
     for r in j["rows"]:
         assert _positive(r["bare_s_per_aircraft_step"])
         assert j["cosim_available"] and r["cosim_error"] is None, r["cosim_error"]
-        for k in ("cosim_s_per_aircraft_step", "cosim_over_bare", "cosim_40hz_s_per_aircraft_step", "cosim_40hz_over_bare"):
+        for k in ("cosim_s_per_aircraft_step", "cosim_over_bare", "cosim_40hz_s_per_aircraft_step", "cosim_40hz_over_bare",
+                  "cosim_over_bare_fastest"):
             assert _positive(r[k]), (r["n"], k, r[k])
 
 

@@ -387,12 +387,14 @@ class _TimedBackend:
         return getattr(self._inner, name)
 
 
-def _cosim(n, duration, repeats, per_control=1):
+def _cosim(n, duration, per_control=1):
     """Full co-simulation cost per aircraft-step, the backend's ``start`` (load,
     trim) excluded: ``simulate`` on a swarm of ``n`` Aerosondes at 120 Hz with
     the controller every ``per_control`` FDM steps (1: at the FDM rate, as the
     bundled scenarios run it at their 100 Hz; 3: a 40 Hz guidance loop).
-    Returns (seconds per aircraft-step, note)."""
+    Seconds per aircraft-step of the loop (between the first and the last
+    progress call, as for the kinematic figures) and of the whole call
+    (set-up and teardown in, ``start`` out), with the fast lane's split."""
     from fwformation.backends import get_backend
     from fwformation.sim import simulate
 
@@ -407,17 +409,26 @@ def _cosim(n, duration, repeats, per_control=1):
 
     def once():
         b = _TimedBackend(get_backend("jsbsim"))
+        clock = _Clock()
         t0 = time.perf_counter()
-        rec = simulate(scn, b)
+        rec = simulate(scn, b, progress=clock)
         wall = time.perf_counter() - t0 - b.start_s
         if rec.status != "ok":
             raise RuntimeError(f"co-sim N={n}: {rec.status}: {rec.message} ({rec.fault_agent})")
         flown = len(getattr(b, "flown", range(n)))
         per_control = int(getattr(b, "k", 1))
-        return wall / (flown * (rec.n_rows - 1) * per_control)
+        whole = wall / (flown * (rec.n_rows - 1) * per_control)
+        lp = clock.loop()  # the loop alone, between the first and the last progress call (set-up, teardown out)
+        loop = lp[0] / (flown * lp[2] * per_control) if lp and lp[2] else whole
+        lt = getattr(b, "lane_times", None)
+        split = None
+        if lt and lt["fdm_steps"]:
+            per = flown * lt["fdm_steps"]
+            split = {"run_s": lt["run_s"] / per, "compiled_s": lt["tick_s"] / per}
+        return loop, whole, split
 
-    once()  # warm-up
-    return statistics.median(once() for _ in range(repeats)), None
+    once()  # warm-up (and Numba's compile)
+    return once  # each call: (loop, whole call, split; split None: the generic loop ran)
 
 
 def _rss_probe(n: int) -> dict:
@@ -474,23 +485,54 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
                     f.run()
 
         loop()  # warm-up
-        med, ts, cpu = median_time(loop, repeats)
-        bare = med / (steps * n)
-        row = {"n": n, "steps": steps, "runs": repeats, "bare_s_per_aircraft_step": bare,
-               "bare_times_s": ts, "bare_cpu_s_per_aircraft_step": cpu / (steps * n),
+        row = {"n": n, "steps": steps, "runs": repeats,
                "cosim_s_per_aircraft_step": None, "cosim_over_bare": None, "cosim_error": None,
                "cosim_40hz_s_per_aircraft_step": None, "cosim_40hz_over_bare": None}
+        co_once = co40_once = None
         if have:
             try:
-                co, _ = _cosim(n, cosim_duration, repeats)
-                co40, _ = _cosim(n, cosim_duration, repeats, per_control=3)
+                co_once = _cosim(n, cosim_duration)
+                co40_once = _cosim(n, cosim_duration, per_control=3)
             except Exception as exc:  # report, do not die
                 row["cosim_error"] = f"{type(exc).__name__}: {exc}"
-            else:
-                row["cosim_s_per_aircraft_step"] = co
-                row["cosim_over_bare"] = co / bare
-                row["cosim_40hz_s_per_aircraft_step"] = co40
-                row["cosim_40hz_over_bare"] = co40 / bare
+        # interleaved: each co-sim run beside a bare loop timed just before it, so that the VM's
+        # drifts in speed (up to 2x over minutes here) hit both sides of every ratio alike
+        bares, cpus, cos, co40s, wholes, splits, ratios, ratios40 = [], [], [], [], [], [], [], []
+        for _ in range(repeats):
+            c0, t0 = time.process_time(), time.perf_counter()
+            loop()
+            bare_r = (time.perf_counter() - t0) / (steps * n)
+            bares.append(bare_r)
+            cpus.append((time.process_time() - c0) / (steps * n))
+            if co_once is not None:
+                co, whole, split = co_once()
+                co40 = co40_once()[0]
+                cos.append(co)
+                co40s.append(co40)
+                wholes.append(whole)
+                splits.append(split)
+                ratios.append(co / bare_r)
+                ratios40.append(co40 / bare_r)
+        med = statistics.median
+        row.update({"bare_s_per_aircraft_step": med(bares), "bare_times_s": [b * steps * n for b in bares],
+                    "bare_cpu_s_per_aircraft_step": med(cpus)})
+        if cos:
+            row["cosim_s_per_aircraft_step"] = med(cos)
+            row["cosim_whole_call_s_per_aircraft_step"] = med(wholes)
+            row["cosim_over_bare"] = med(ratios)
+            row["cosim_over_bare_runs"] = ratios
+            row["cosim_runs_s_per_aircraft_step"] = cos
+            # the fastest of each side: noise on a shared VM only ever adds time, so the minima are the
+            # steadiest estimate of what the code costs (the median of the pairs above is the headline)
+            row["cosim_over_bare_fastest"] = min(cos) / min(bares)
+            row["cosim_40hz_s_per_aircraft_step"] = med(co40s)
+            row["cosim_40hz_over_bare"] = med(ratios40)
+            if all(splits):  # inside the co-sim (fast lane): JSBSim's run() calls, the compiled calls, the rest
+                row["cosim_run_s_per_aircraft_step"] = med(sp["run_s"] for sp in splits)
+                row["cosim_compiled_s_per_aircraft_step"] = med(sp["compiled_s"] for sp in splits)
+                row["cosim_other_s_per_aircraft_step"] = max(
+                    row["cosim_s_per_aircraft_step"] - row["cosim_run_s_per_aircraft_step"]
+                    - row["cosim_compiled_s_per_aircraft_step"], 0.0)
         rows.append(row)
     return {
         "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "straight and level, 25 m/s, 100 m",
@@ -580,11 +622,18 @@ def print_report(res: dict) -> None:
                   f" {r['cosim_over_bare']:7.2f} {r['cosim_40hz_s_per_aircraft_step'] * 1e6:13.1f}"
                   f" {r['cosim_40hz_over_bare']:7.2f}")
         r10 = [r for r in j["rows"] if r["n"] == 10 and r["cosim_over_bare"] is not None]
+        if r10 and r10[0].get("cosim_run_s_per_aircraft_step"):
+            r = r10[0]
+            print(f"   where the co-sim's {r['cosim_s_per_aircraft_step'] * 1e6:.1f} us go at N = 10 (120 Hz): JSBSim's run() "
+                  f"{r['cosim_run_s_per_aircraft_step'] * 1e6:.1f} (bare loop {r['bare_s_per_aircraft_step'] * 1e6:.1f}), "
+                  f"the compiled call {r['cosim_compiled_s_per_aircraft_step'] * 1e6:.1f}, "
+                  f"the rest {r['cosim_other_s_per_aircraft_step'] * 1e6:.1f}")
         if r10:
             v = r10[0]["cosim_over_bare"]
             print(f"   target co-sim/bare <= {TARGET_COSIM_OVER_BARE} at N = 10 (controller at 120 Hz): "
-                  f"{'met' if v <= TARGET_COSIM_OVER_BARE else 'MISSED'} ({v:.2f}; at 40 Hz "
-                  f"{r10[0]['cosim_40hz_over_bare']:.2f})")
+                  f"{'met' if v <= TARGET_COSIM_OVER_BARE else 'MISSED'} ({v:.2f}, the median of "
+                  f"{len(r10[0]['cosim_over_bare_runs'])} interleaved pairs; fastest co-sim / fastest bare "
+                  f"{r10[0]['cosim_over_bare_fastest']:.2f}; at 40 Hz {r10[0]['cosim_40hz_over_bare']:.2f})")
         print()
 
 
