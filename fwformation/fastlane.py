@@ -256,9 +256,19 @@ def _table(addr):
     return carray(_i64p(addr), (_SLOT * 51,))
 
 
-@cfunc(types.int64(types.int64), cache=True, error_model="numpy")
-def _tick_c(addr):
+@cfunc(types.int64(types.int64, types.int64), cache=True, error_model="numpy")
+def _entry_c(addr, begin):
+    """``_begin_step`` (``begin`` != 0) or ``_tick`` on the arguments the table at ``addr`` describes.
+    One C function for both: compiling it (once per machine, then cached) is most of the lane's
+    first-run cost, and ``_tick`` holds ``_begin_step`` anyway."""
     t = _table(addr)
+    if begin:
+        return _begin_step(_i1(t, 0), _f1(t, 1), t[_SLOT * 3], _i2(t, 5), _f2(t, 6), _i1(t, 7), _f2(t, 10),
+                           _f3(t, 11), _f2(t, 14), _f2(t, 15), _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19),
+                           _i1(t, 20), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31), _f3(t, 32),
+                           _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
+                           _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46),
+                           _b2(t, 47), _f2(t, 48), _f2(t, 49), _f3(t, 50))
     return _tick(_i1(t, 0), _f1(t, 1), t[_SLOT * 2], t[_SLOT * 3], _i2(t, 4), _i2(t, 5), _f2(t, 6), _i1(t, 7),
                  _i1(t, 8), _f2(t, 9), _f2(t, 10), _f3(t, 11), _f1(t, 12), _f1(t, 13), _f2(t, 14), _f2(t, 15),
                  _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19), _i1(t, 20), _f1(t, 21), _f2(t, 22), _f3(t, 23),
@@ -266,17 +276,6 @@ def _tick_c(addr):
                  _f3(t, 32), _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
                  _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46), _b2(t, 47),
                  _f2(t, 48), _f2(t, 49), _f3(t, 50))
-
-
-@cfunc(types.int64(types.int64), cache=True, error_model="numpy")
-def _begin_c(addr):
-    t = _table(addr)
-    return _begin_step(_i1(t, 0), _f1(t, 1), t[_SLOT * 3], _i2(t, 5), _f2(t, 6), _i1(t, 7), _f2(t, 10),
-                       _f3(t, 11), _f2(t, 14), _f2(t, 15), _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19),
-                       _i1(t, 20), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31), _f3(t, 32),
-                       _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
-                       _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46),
-                       _b2(t, 47), _f2(t, 48), _f2(t, 49), _f3(t, 50))
 
 
 def _fill_slot(tab, a, kind, x):
@@ -350,11 +349,11 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
             *cl, g_ref, c64(xi_ref, dtype=np.float64), table, g, xi, ex, *rec]
     tab = _argument_table(args)  # args keeps every array alive while the table points at it
     addr = int(tab.ctypes.data)
-    tick, begin = _tick_c.ctypes, _begin_c.ctypes
+    entry = _entry_c.ctypes
     runs = be._runs
     t_run = t_tick = 0.0  # where the time goes (three clock reads per FDM step, ~0.1 µs): backend.lane_times
     try:
-        code = begin(addr)
+        code = entry(addr, 1)
         done = next_report = int(ctr[_ROWS])
         next_report += 100
         while code == LANE_OK:
@@ -362,7 +361,7 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
             for run in runs:
                 run()
             t1 = perf_counter()
-            code = tick(addr)
+            code = entry(addr, 0)
             t_tick += perf_counter() - t1
             t_run += t1 - t0
             if code == LANE_OK:  # the next FDM step of this control step
@@ -372,7 +371,7 @@ def run_lane(backend, ctrl, state, g_ref, xi_ref, rates_at, rec, progress=None):
                 table = args[_RATES_ARG] = c64(table, dtype=np.float64)
                 _fill_slot(tab, _RATES_ARG, _KINDS[_RATES_ARG], table)
                 ctr[_RSTART] = start
-                code = begin(addr)
+                code = entry(addr, 1)
             elif code == LANE_ROW:
                 code = LANE_OK
             if progress is not None and ctr[_ROWS] >= next_report:
