@@ -8,7 +8,8 @@ recorder: about 35 µs at N = 10, most of it Python, against JSBSim's own
 ``path`` inner loop with direct property I/O and nobody needs the state
 between steps (no ``on_step`` hook), ``simulate`` hands the loop to
 :func:`run_lane` instead: the Python that is left per FDM step is the FDMs'
-``run()`` calls (as in a bare JSBSim loop) and one call of :func:`_tick`, which
+``run()`` calls (as in a bare JSBSim loop) and one ctypes call of a C entry
+point (:func:`_entry_c`, below) into :func:`_tick`, which
 
 1. reads every aircraft's state through the node pointers, carries the path
    frames, scans for faults (:func:`fwformation.fastap.direct_after_run`);
@@ -33,7 +34,7 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 from numba.extending import intrinsic
 
-from .fastap import (C_V, assemble_state, direct_autopilot_write, direct_after_run)
+from .fastap import assemble_state, direct_after_run, direct_autopilot_write
 from .fastctrl import _integrate_one, _step
 
 __all__ = ["run_lane"]

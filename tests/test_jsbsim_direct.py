@@ -18,7 +18,7 @@ from fwformation import jsbsim_direct as jd  # noqa: E402
 from fwformation.airframe import find_airframe, load_fdm, trim_level  # noqa: E402
 from fwformation.backends.jsbsim import _READ, _WRITE, JSBSimBackend  # noqa: E402
 from fwformation.scenario import load_scenario  # noqa: E402
-from fwformation.sim import ExtraColumns, SimulationFault, simulate  # noqa: E402
+from fwformation.sim import ExtraColumns, simulate  # noqa: E402
 
 from helpers import THREE, write  # noqa: E402
 
