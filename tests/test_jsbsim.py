@@ -139,17 +139,27 @@ def test_both_backends_write_the_comparison(capsys, tmp_path):
     assert float(r["kinematic.pos_err_rms_m"]) == pytest.approx(s["backends"]["kinematic"]["followers"]["F1"]["pos_err_rms_m"], rel=1e-6)
 
 
-@pytest.mark.parametrize("name,speed", [("c172p", 50.0), ("J3Cub", 30.0)])
-def test_stock_airframes_fly_the_formation(tmp_path, name, speed):
-    """Stock JSBSim airframes by name, with our gains in aircraft/stock/: trimmed, flown, no fault."""
+# RMS slot-error bounds over 10-15 s: the tuned gains give 1.10 m (c172p) and 0.42 m (J3Cub), the
+# first untuned set 4.0 and 2.5 m with the throttle limit-cycling between 0 and 1
+# (tools/stock_airframes_report.py flies the same scenario for 40 s)
+@pytest.mark.parametrize("name,speed,rms_bound", [("c172p", 50.0, 1.6), ("J3Cub", 30.0, 0.7)])
+def test_stock_airframes_fly_the_formation(tmp_path, name, speed, rms_bound):
+    """Stock JSBSim airframes by name, with our gains in aircraft/stock/: trimmed, flown, no fault,
+    converging on their slots without a throttle limit cycle."""
     from fwformation.airframe import available_airframes
 
     assert name in available_airframes()
     text = (THREE.replace("aircraft: aerosonde", f"aircraft: {name}").replace("v: 24.0", f"v: {speed}")
             .replace("v: [23.5, 24.5]", f"v: [{speed - 1}, {speed + 1}]").replace("v: [19, 29]", f"v: [{speed - 8}, {speed + 8}]")
             .replace("omega: [-0.008, 0.0, 0.08]", "omega: [0.0, 0.0, 0.04]").replace("euler_deg: [0, 5.7106, 0]", "euler_deg: [0, 0, 0]")
-            .replace("position: [0, 0, -120]", "position: [0, 0, -300]").replace("duration: 20.0", "duration: 8.0"))
+            .replace("position: [0, 0, -120]", "position: [0, 0, -300]").replace("duration: 20.0", "duration: 15.0"))
     rec = simulate(load_scenario(write(tmp_path, text)), get_backend("jsbsim"))
     assert rec.status == "ok", rec.message
-    assert np.nanmax(np.abs(rec.extras["airspeed_mps"] - speed)) < 8
+    assert np.nanmax(np.abs(rec.extras["airspeed_mps"] - speed)) < 4
+    assert np.nanmax(rec.extras["load_factor"]) < 1.5
     assert rec.pos_err_m[-1].max() < rec.pos_err_m[0, 1:].max()  # closing in
+    late = rec.t >= 10.0
+    rms = np.sqrt((rec.pos_err_m[late, 1:] ** 2).mean(axis=0))
+    assert rms.max() < rms_bound, rms
+    thr = rec.extras["cmd_throttle"][late]
+    assert 0.02 < thr.min() and thr.max() < 0.98, (thr.min(), thr.max())  # no limit cycle on the throttle

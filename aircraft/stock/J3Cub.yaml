@@ -20,20 +20,24 @@ limits:
   max_climb_rate_mps: 2.5      # [ours] ~450 ft/min
   max_descent_rate_mps: 2.5    # [ours]
 autopilot:                     # [ours]
-  bank_kp: 1.5
+  bank_kp: 3.0                 # [ours] was 1.5: as the c172p's, the bank lagged the turn commands; 3.0 cuts
+                               #   the slot error's RMS from 0.17 to 0.04 m (with the throttle gains below)
   p_max: 0.5
   p_kp: 0.6
   p_ki: 1.0
   n_kp: 0.1
-  n_ki: 1.0
+  n_ki: 2.0                    # [ours] was 1.0: halves the vertical slot error (0.5 makes it ten times larger)
   q_kd: 0.3
   beta_kp: 1.0
   r_kd: 1.0
   acc_ki: 0.2
   acc_i_max: 2.0
-  thr_kp: 0.2
-  thr_ki: 0.05
-  thr_climb_ff: 2.0
+  thr_kp: 0.8                  # [ours] was 0.2: too slow for the formation's along-track loop (kp 0.5),
+                               #   the throttle limit-cycled 0..1 and the slots were 2-3 m off. Thrust follows
+                               #   the throttle within ~0.9 s, ~1150 N per unit at 30 m/s [JSB]; 0.6-1.2 all work
+  thr_ki: 0.1                  # [ours] was 0.05; 0.2 is worse, 0.3 limit-cycles again (throttle 0.06..1)
+  thr_climb_ff: 3.5            # [ours] was 2.0; [JSB] a 3.5 deg climb at 30 m/s settles 0.22 above the level
+                               #   trim throttle, 3.6 per unit sin(climb angle)
   rate_p_kp: 0.6
   rate_p_ki: 1.0
   rate_q_kp: 1.0

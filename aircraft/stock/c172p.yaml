@@ -23,19 +23,27 @@ limits:
   max_climb_rate_mps: 3.5          # [POH] ~700 ft/min at sea level
   max_descent_rate_mps: 3.0        # [ours] idle glide at cruise speed without gaining speed
 autopilot:                         # [ours] gains of fwformation/autopilot.py, see aerosonde.yaml for units
-  bank_kp: 1.5
+  bank_kp: 3.0                     # [ours] was 1.5: the bank lagged the turn commands (roll std 3.8 deg over
+                                   #   20-40 s of a 12 deg turn; 0.7 with 3.0, the Aerosonde's value, old throttle gains)
   p_max: 0.5
   p_kp: 0.6
   p_ki: 1.0
   n_kp: 0.1
-  n_ki: 1.0
+  n_ki: 2.0                        # [ours] was 1.0: halves the vertical slot error; 3.0 over-pulls in light
+                                   #   turbulence (n up to 2.2, elevator chatter)
   q_kd: 0.3
   beta_kp: 1.0
   r_kd: 1.0
   acc_ki: 0.2
   acc_i_max: 2.0
-  thr_kp: 0.2
-  thr_ki: 0.05
+  thr_kp: 0.1                      # [ours] was 0.2. Thrust follows the throttle slowly: about two 0.67 s lags
+                                   #   (manifold pressure, propeller spin-up), ~4900 N per unit throttle at 50 m/s
+                                   #   [JSB]. Inside the formation's along-track loop (kp 0.5) 0.2 limit-cycled
+                                   #   (throttle 0..1, 5 m slot errors); a linear model of that loop decays fastest
+                                   #   at 0.07-0.1 (~0.08 1/s, period ~10 s), and so do the runs (0.07 and 0.12 worse)
+  thr_ki: 0.0                      # [ours] was 0.05: any integral (0.002 already) slows the along-track mode
+                                   #   further. Without it the leader keeps ~0.15 m off its reference in the turn
+                                   #   (speed error ~0.07 m/s); the followers' slots converge (0.01 m after 90 s)
   thr_climb_ff: 2.0
   rate_p_kp: 0.6
   rate_p_ki: 1.0
