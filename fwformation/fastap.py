@@ -26,6 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from .autopilot import GRAVITY_MPS2
 from .jsbsim_direct import read_nodes, write_nodes
 
@@ -72,9 +73,10 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
     g0 = GRAVITY_MPS2
     for j in range(raw.shape[0]):
         (bank_kp, p_kp, p_ki, p_max, n_kp, n_ki, q_kd, beta_kp, r_kd,
-         acc_ki, acc_i_max, thr_kp, thr_ki, thr_climb_ff) = (
+         acc_ki, acc_i_max, thr_kp, thr_ki, thr_climb_ff, thr_kd) = (
             gains[j, 0], gains[j, 1], gains[j, 2], gains[j, 3], gains[j, 4], gains[j, 5], gains[j, 6],
-            gains[j, 7], gains[j, 8], gains[j, 9], gains[j, 10], gains[j, 11], gains[j, 12], gains[j, 13])
+            gains[j, 7], gains[j, 8], gains[j, 9], gains[j, 10], gains[j, 11], gains[j, 12], gains[j, 13],
+            gains[j, 14])
         vx, vy, vz = raw[j, c_v] * FT, raw[j, c_v + 1] * FT, raw[j, c_v + 2] * FT
         V = math.sqrt(vx * vx + vy * vy + vz * vz)
         ph, th, ps = raw[j, c_euler], raw[j, c_euler + 1], raw[j, c_euler + 2]
@@ -134,7 +136,7 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
         n_err = n_cmd - nz
         ele, integ[j, 1] = _pi(-n_err, integ[j, 1], n_kp, n_ki, dt, -1.0 - trims[j, 1], 1.0 - trims[j, 1], q_kd * (q - q_ref))
         rud = _clip(-beta_kp * raw[j, c_beta] + r_kd * (r - r_ref), -1.0 - trims[j, 2], 1.0 - trims[j, 2])
-        ff = trims[j, 3] + thr_climb_ff * (-x2)
+        ff = trims[j, 3] + thr_climb_ff * (-x2) - thr_kd * ad  # ad: the along-path acceleration
         thr, integ[j, 2] = _pi(cmd[j, 3] - V, integ[j, 2], thr_kp, thr_ki, dt, 0.0, 1.0, ff)
         surf[j, 0], surf[j, 1], surf[j, 2], surf[j, 3] = ail, ele, rud, thr
 

@@ -26,6 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from .sim import ControlOutput, SimulationFault
 
 __all__ = ["FastFormationController", "integrate", "integrate_one"]

@@ -34,6 +34,7 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 from numba.extending import intrinsic
 
+from . import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from .fastap import assemble_state, direct_after_run, direct_autopilot_write
 from .fastctrl import _integrate_one, _step
 

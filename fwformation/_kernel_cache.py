@@ -1,0 +1,99 @@
+"""Numba's on-disk cache for the compiled kernels, invalidated as a whole.
+
+Numba keys a cached function on its own source file only. The kernels call
+each other across files (the fast lane in ``fastlane.py`` compiles in the
+controller of ``fastctrl.py``, the inner loop of ``fastap.py`` and the
+property I/O of ``jsbsim_direct.py``), so after an edit of one file a cached
+caller elsewhere would keep running the old code. Importing this module
+(every kernel module does, before its first ``@njit``) puts in front of
+Numba's cache locators one that, for functions of those files, adds to the
+usual source stamp a hash of all of them: change any, and every kernel is
+compiled afresh once.
+
+It uses Numba's cache-locator interface (``numba.core.caching``); should that
+change, nothing breaks but this refinement: the kernels are then cached as
+Numba does by default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+
+log = logging.getLogger(__name__)
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+KERNEL_FILES = tuple(os.path.join(_HERE, f) for f in ("fastctrl.py", "fastap.py", "jsbsim_direct.py", "fastlane.py"))
+
+
+def kernel_stamp() -> str:
+    """A hash of every kernel module's source (recomputed when a file's size or mtime changes)."""
+    h = hashlib.sha256()
+    for path in KERNEL_FILES:
+        st = os.stat(path)
+        h.update(_file_hash(path, st.st_mtime_ns, st.st_size))
+    return h.hexdigest()
+
+
+_hashes: dict = {}
+
+
+def _file_hash(path, mtime_ns, size) -> bytes:
+    key = (path, mtime_ns, size)
+    if key not in _hashes:
+        with open(path, "rb") as fh:
+            _hashes[key] = hashlib.sha256(fh.read()).digest()
+    return _hashes[key]
+
+
+def _install() -> bool:
+    try:
+        from numba.core import caching
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        return False
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)  # 0.68 / older
+    base = getattr(caching, "_CacheLocator", None)
+    if impl is None or base is None or not isinstance(getattr(impl, "_locator_classes", None), list):
+        log.debug("numba's cache locators are not where expected: default kernel caching")
+        return False
+    if any(getattr(c, "_fwformation_kernels", False) for c in impl._locator_classes):
+        return True
+
+    class KernelSetLocator(base):
+        """Numba's own locator for the function, with the kernel set's hash in the source stamp."""
+
+        _fwformation_kernels = True
+
+        def __init__(self, inner):
+            self._inner = inner
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if os.path.abspath(py_file) not in KERNEL_FILES:
+                return None
+            for other in impl._locator_classes:
+                if other is cls:
+                    continue
+                inner = other.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner)
+            return None
+
+        def ensure_cache_path(self):
+            self._inner.ensure_cache_path()
+
+        def get_cache_path(self):
+            return self._inner.get_cache_path()
+
+        def get_source_stamp(self):
+            return (self._inner.get_source_stamp(), kernel_stamp())
+
+        def get_disambiguator(self):
+            return self._inner.get_disambiguator()
+
+    impl._locator_classes.insert(0, KernelSetLocator)
+    return True
+
+
+INSTALLED = _install()

@@ -1,0 +1,56 @@
+"""One cache stamp for every compiled kernel: editing any kernel file recompiles them all.
+
+Numba keys a cached function on its own file only; the fast lane (fastlane.py)
+compiles in code from fastctrl.py, fastap.py and jsbsim_direct.py, so without
+this a cached lane would keep running an edited callee's old code.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("numba")
+
+from fwformation import _kernel_cache, fastap, fastctrl, fastlane, jsbsim_direct  # noqa: E402
+
+
+def test_every_kernel_module_caches_through_the_kernel_set_locator():
+    assert _kernel_cache.INSTALLED
+    for fn in (fastctrl._step, fastap.path_autopilot, jsbsim_direct.read_nodes, fastlane._tick):
+        loc = fn._cache._impl._locator
+        assert getattr(type(loc), "_fwformation_kernels", False), fn
+        own, kernels = loc.get_source_stamp()
+        assert kernels == _kernel_cache.kernel_stamp()
+    assert {p.rsplit("/", 1)[-1] for p in _kernel_cache.KERNEL_FILES} == {
+        "fastctrl.py", "fastap.py", "jsbsim_direct.py", "fastlane.py"}
+
+
+def test_the_stamp_changes_when_any_kernel_file_changes(tmp_path, monkeypatch):
+    files = []
+    for name in ("a.py", "b.py", "c.py"):
+        p = tmp_path / name
+        p.write_text("x = 1\n")
+        files.append(str(p))
+    monkeypatch.setattr(_kernel_cache, "KERNEL_FILES", tuple(files))
+    before = _kernel_cache.kernel_stamp()
+    assert _kernel_cache.kernel_stamp() == before  # stable
+    for p in files:
+        old = open(p).read()
+        with open(p, "w") as fh:
+            fh.write(old + "# edited\n")
+        now = _kernel_cache.kernel_stamp()
+        assert now != before, p
+        before = now
+
+
+def test_functions_outside_the_kernel_files_keep_numbas_locator(tmp_path):
+    from numba.core import caching
+
+    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl")
+    locator = impl._locator_classes[0]
+    assert getattr(locator, "_fwformation_kernels", False)
+
+    def f():
+        return 1
+
+    assert locator.from_function(f, str(tmp_path / "elsewhere.py")) is None
