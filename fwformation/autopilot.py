@@ -86,8 +86,13 @@ class SurfaceCommand:
     throttle: np.ndarray
 
 
+#: gains an airframe's YAML may leave out, and the value they then take
+OPTIONAL_GAINS = {"thr_kd": 0.0}
+
+
 def _gain_arrays(gains: list, names) -> dict:
-    return {n: np.array([float(g[n]) for g in gains]) for n in names}
+    return {n: np.array([float(g[n]) if n in g or n not in OPTIONAL_GAINS else OPTIONAL_GAINS[n] for g in gains])
+            for n in names}
 
 
 def _pi(err, integ, kp, ki, dt, lo, hi, ff=0.0):
@@ -115,8 +120,13 @@ class _Base:
         self.rud_lo, self.rud_hi = -1.0 - self.trim["yaw"], 1.0 - self.trim["yaw"]
         self.i_thr = np.zeros(self.m)
 
-    def _throttle(self, v_err, climb_sin, g):
+    def _throttle(self, v_err, climb_sin, g, v_dot=None):
+        """PI on the speed error with the climb feed-forward and, where the gains have a ``thr_kd``, a
+        feedback on the measured along-path acceleration ``v_dot`` (m/s^2): damping for engines whose
+        thrust lags the throttle (a derivative on the measurement, so a speed-command step does not kick)."""
         ff = self.trim["throttle"] + g["thr_climb_ff"] * climb_sin
+        if v_dot is not None and "thr_kd" in g:
+            ff = ff - g["thr_kd"] * v_dot
         u, self.i_thr = _pi(v_err, self.i_thr, g["thr_kp"], g["thr_ki"], self.dt, 0.0, 1.0, ff)
         return u
 
@@ -125,7 +135,7 @@ class PathAutopilot(_Base):
     """The flight-path mapping (see the module docstring)."""
 
     GAINS = ("bank_kp", "p_kp", "p_ki", "p_max", "n_kp", "n_ki", "q_kd", "beta_kp", "r_kd",
-             "acc_ki", "acc_i_max", "thr_kp", "thr_ki", "thr_climb_ff")
+             "acc_ki", "acc_i_max", "thr_kp", "thr_ki", "thr_climb_ff", "thr_kd")
 
     def __init__(self, gains, limits, trims, dt_s):
         super().__init__(gains, limits, trims, dt_s)
@@ -198,7 +208,7 @@ class PathAutopilot(_Base):
         # + rudder is nose left: sideslip to the right (beta > 0) needs nose right
         rud = np.clip(-g["beta_kp"] * meas.beta + g["r_kd"] * (meas.pqr[:, 2] - r_ref), self.rud_lo, self.rud_hi)
         climb_sin = -x[:, 2]
-        thr = self._throttle(v_cmd - V, climb_sin, g)
+        thr = self._throttle(v_cmd - V, climb_sin, g, np.sum(meas.a_ned * x, axis=-1))
         return SurfaceCommand(ail, ele_pi, rud, thr), {"bank_cmd_rad": phi_cmd, "n_cmd": n_cmd}
 
 

@@ -43,8 +43,10 @@ def test_path_autopilot_kernel_matches_numpy_over_many_steps():
     af = find_airframe("aerosonde")
     trims = {"roll": rng.normal(size=m) * 0.01, "pitch": rng.uniform(-0.5, 0, m),
              "yaw": rng.normal(size=m) * 0.01, "throttle": rng.uniform(0.1, 0.6, m)}
-    ref = PathAutopilot([af.gains] * m, [af.limits] * m, trims, h)
+    gains_kd = dict(af.gains, thr_kd=0.08)  # the optional acceleration feedback on the throttle, exercised
+    ref = PathAutopilot([af.gains, gains_kd] * (m // 2), [af.limits] * m, trims, h)
     gains, lims, tr, integ = fastap.pack_gains(ref)
+    assert gains[:, -1].tolist() == [0.0, 0.08] * (m // 2)  # thr_kd: 0 where the YAML has none
     surf = np.zeros((m, 4))
     for step in range(60):
         raw = _random_state(rng, m)
@@ -142,3 +144,25 @@ def test_state_and_fault_kernels_on_one_step(tmp_path):
         assert fastap.fault_scan(be.raw, _AGL, _GEAR, _ALPHA, _VT, be.alpha_stall, be.overspeed)[0] == 0
     finally:
         be.close()
+
+
+def test_throttle_acceleration_feedback_is_minus_kd_times_the_along_path_acceleration():
+    """thr_kd adds -kd (a . x) to the throttle (unsaturated): damping for a lagging engine, nothing else."""
+    rng = np.random.default_rng(11)
+    m, h = 6, 0.01
+    af = find_airframe("aerosonde")
+    trims = {"roll": np.zeros(m), "pitch": np.full(m, -0.2), "yaw": np.zeros(m), "throttle": np.full(m, 0.5)}
+    raw = _random_state(rng, m)
+    R_path = _path_frames(rng, raw)
+    a_est = rng.normal(size=(m, 3))
+    meas = Measurement(v_ned=raw[:, _VN:_VN + 3] * FT, a_ned=a_est, R_body=euler_to_R(raw[:, _PHI], raw[:, _PHI + 1], raw[:, _PHI + 2]),
+                       pqr=raw[:, _P:_P + 3], airspeed=np.linalg.norm(raw[:, _VN:_VN + 3] * FT, axis=1),
+                       alpha=raw[:, _ALPHA], beta=raw[:, _BETA], nz=raw[:, _NZ])
+    v_cmd = np.linalg.norm(raw[:, _VN:_VN + 3] * FT, axis=1) + 0.1  # near the speed: no saturation
+    thr = {}
+    for kd in (0.0, 0.05):
+        ap = PathAutopilot([dict(af.gains, thr_kd=kd)] * m, [af.limits] * m, trims, h)
+        thr[kd] = ap.update(meas, R_path, np.zeros((m, 3)), v_cmd)[0].throttle
+    along = np.einsum("mi,mi->m", a_est, R_path[:, :, 0])
+    assert np.all((thr[0.0] > 0.01) & (thr[0.0] < 0.99))
+    assert thr[0.05] - thr[0.0] == pytest.approx(-0.05 * along, abs=1e-12)

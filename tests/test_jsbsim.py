@@ -139,10 +139,10 @@ def test_both_backends_write_the_comparison(capsys, tmp_path):
     assert float(r["kinematic.pos_err_rms_m"]) == pytest.approx(s["backends"]["kinematic"]["followers"]["F1"]["pos_err_rms_m"], rel=1e-6)
 
 
-# RMS slot-error bounds over 10-15 s: the tuned gains give 1.10 m (c172p) and 0.42 m (J3Cub), the
-# first untuned set 4.0 and 2.5 m with the throttle limit-cycling between 0 and 1
-# (tools/stock_airframes_report.py flies the same scenario for 40 s)
-@pytest.mark.parametrize("name,speed,rms_bound", [("c172p", 50.0, 1.6), ("J3Cub", 30.0, 0.7)])
+# RMS slot-error bounds over 10-15 s: the tuned gains give 0.37 m (c172p) and 0.38 m (J3Cub); the c172p
+# without its throttle acceleration feedback (thr_kd) 1.10 m, the first untuned set 4.0 and 2.5 m with
+# the throttle limit-cycling between 0 and 1 (tools/stock_airframes_report.py flies the same scenario for 40 s)
+@pytest.mark.parametrize("name,speed,rms_bound", [("c172p", 50.0, 0.6), ("J3Cub", 30.0, 0.6)])
 def test_stock_airframes_fly_the_formation(tmp_path, name, speed, rms_bound):
     """Stock JSBSim airframes by name, with our gains in aircraft/stock/: trimmed, flown, no fault,
     converging on their slots without a throttle limit cycle."""

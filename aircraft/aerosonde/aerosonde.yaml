@@ -90,7 +90,8 @@ trims:
 # Inner-loop gains (fwformation/autopilot.py); [ours], tuned on paper_5_helix with
 # tools/inner_loop_report.py. Units: bank_kp 1/s; p_* per rad/s of roll-rate error (aileron
 # norm); n_* per g of load-factor error (elevator norm); q_kd, r_kd per rad/s; beta_kp per rad;
-# thr_* per m/s of speed error (throttle 0..1); thr_climb_ff per unit sin(climb angle).
+# thr_* per m/s of speed error (throttle 0..1); thr_climb_ff per unit sin(climb angle);
+# thr_kd (optional, default 0) per m/s^2 of along-path acceleration.
 autopilot:
   bank_kp: 3.0
   p_max: 1.5
@@ -106,6 +107,7 @@ autopilot:
   thr_kp: 0.4
   thr_ki: 0.15
   thr_climb_ff: 1.5
+  thr_kd: 0.0                      # [ours] the electric motor answers at once: 0.05-0.2 only worsen the helix (0.059 -> 0.062-0.077 m)
   rate_p_kp: 0.15
   rate_p_ki: 0.5
   rate_q_kp: 0.3

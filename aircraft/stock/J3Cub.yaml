@@ -38,6 +38,8 @@ autopilot:                     # [ours]
   thr_ki: 0.1                  # [ours] was 0.05; 0.2 is worse, 0.3 limit-cycles again (throttle 0.06..1)
   thr_climb_ff: 3.5            # [ours] was 2.0; [JSB] a 3.5 deg climb at 30 m/s settles 0.22 above the level
                                #   trim throttle, 3.6 per unit sin(climb angle)
+  thr_kd: 0.1                  # [ours] along-path acceleration feedback: 0.037 -> 0.025 m RMS calm, 0.61 -> 0.54 m
+                               #   in moderate turbulence
   rate_p_kp: 0.6
   rate_p_ki: 1.0
   rate_q_kp: 1.0

@@ -36,14 +36,14 @@ autopilot:                         # [ours] gains of fwformation/autopilot.py, s
   r_kd: 1.0
   acc_ki: 0.2
   acc_i_max: 2.0
-  thr_kp: 0.1                      # [ours] was 0.2. Thrust follows the throttle slowly: about two 0.67 s lags
-                                   #   (manifold pressure, propeller spin-up), ~4900 N per unit throttle at 50 m/s
-                                   #   [JSB]. Inside the formation's along-track loop (kp 0.5) 0.2 limit-cycled
-                                   #   (throttle 0..1, 5 m slot errors); a linear model of that loop decays fastest
-                                   #   at 0.07-0.1 (~0.08 1/s, period ~10 s), and so do the runs (0.07 and 0.12 worse)
-  thr_ki: 0.0                      # [ours] was 0.05: any integral (0.002 already) slows the along-track mode
-                                   #   further. Without it the leader keeps ~0.15 m off its reference in the turn
-                                   #   (speed error ~0.07 m/s); the followers' slots converge (0.01 m after 90 s)
+  thr_kp: 0.2                      # [ours] thrust follows the throttle slowly: about two 0.67 s lags (manifold
+                                   #   pressure, propeller spin-up), ~4900 N per unit throttle at 50 m/s [JSB].
+                                   #   A PI loop alone limit-cycled at 0.2 (throttle 0..1, 5 m slot errors) and was
+                                   #   best at 0.1 (0.32 m RMS, ~0.08 1/s); with thr_kd it is best at 0.2-0.3
+  thr_ki: 0.0                      # [ours] any integral slows the along-track mode (0.02: 0.10 m RMS instead of
+                                   #   0.02); without it the leader keeps ~0.15 m off its reference in the turn
+  thr_kd: 0.12                     # [ours] feedback on the along-path acceleration: the lead the lagging engine
+                                   #   needs; 0.1-0.15 all give 0.02 m RMS over 20-40 s (tools/stock_airframes_report.py)
   thr_climb_ff: 2.0
   rate_p_kp: 0.6
   rate_p_ki: 1.0
