@@ -28,7 +28,9 @@ path it does not hold with lift. Two mappings, both here, both measured
       yaw rate;
     * the **throttle** holds the commanded speed along the path (inertial speed,
       which is what the kinematic frame's ``v`` is), PI plus a climb
-      feed-forward ``k * sin(gamma)``.
+      feed-forward ``k * sin(gamma)``, and optionally (``thr_kd``) minus a
+      feedback on the along-path acceleration, the lead an engine whose thrust
+      lags the throttle needs (the stock c172p).
 
 ``rate``
     The controlled frame is the **body frame**: the commanded ``omega`` are body
