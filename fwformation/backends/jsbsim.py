@@ -5,7 +5,11 @@ FDM steps; in each it writes every aircraft's surface commands from the inner
 loop (:mod:`fwformation.autopilot`, batched over the aircraft), runs every
 FDM once, and reads every state back into arrays. Property access goes
 through cached ``FGPropertyNode`` objects (``get_node(...).get_double_value``),
-never strings in the loop: a mistyped string would silently create a new property.
+never strings in the loop: a mistyped string would silently create a new
+property; where :mod:`fwformation.jsbsim_direct`'s checks pass, compiled code
+reads and writes those same nodes, and with the compiled ``path`` loop
+``simulate`` flies the whole run in :mod:`fwformation.fastlane` (both
+bit-identical to the plain path).
 
 Frames. All aircraft share one NED frame about a reference point
 (:data:`ORIGIN_LAT_DEG`, :data:`ORIGIN_LON_DEG`, :data:`ORIGIN_ALT_M`; JSBSim's
