@@ -20,11 +20,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fwformation.backends import get_backend  # noqa: E402
+from fwformation.report import summary_entry  # noqa: E402
 from fwformation.scenario import parse_scenario  # noqa: E402
 from fwformation.sim import simulate  # noqa: E402
 
@@ -53,25 +52,6 @@ def scenario(name: str, speed: float, duration: float, turbulence: str = "none")
     return parse_scenario(data, f"stock_{name}")
 
 
-def metrics(rec) -> dict:
-    """Per follower: final and second-half RMS slot error, largest |bank|, load factor, alpha."""
-    pe = rec.pos_err_m
-    half = len(rec.t) // 2
-    ex = rec.extras
-    out = {}
-    for k, aid in enumerate(rec.ids):
-        if k == rec.root:
-            continue
-        out[aid] = {
-            "final_err_m": float(pe[-1, k]),
-            "rms_2nd_half_m": float(np.sqrt((pe[half:, k] ** 2).mean())),
-            "max_bank_deg": float(np.degrees(np.nanmax(np.abs(ex["body_roll"][:, k])))),
-            "max_load_factor": float(np.nanmax(ex["load_factor"][:, k])),
-            "max_alpha_deg": float(np.degrees(np.nanmax(ex["alpha_rad"][:, k]))),
-        }
-    return out
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--duration", type=float, default=40.0, help="simulated time per airframe, s (default 40)")
@@ -84,18 +64,16 @@ def main(argv=None) -> int:
     for name, speed in AIRFRAMES:
         rec = simulate(scenario(name, speed, args.duration, args.turbulence), get_backend("jsbsim"))
         status = rec.status if rec.status == "ok" else f"{rec.status}@{rec.t[-1]:.1f}s"
-        pe = rec.pos_err_m
-        half = len(rec.t) // 2
-        m = metrics(rec) if rec.n_rows > 1 else {}
+        entry = summary_entry(rec, "")  # the metrics summary.json has: fwformation.report
+        root = next(iter(entry["root"].values()), {})
         out["airframes"][name] = {
-            "speed_mps": speed, "status": rec.status, "message": rec.message,
-            "t_end_s": float(rec.t[-1]) if rec.n_rows else 0.0,
-            "leader_rms_2nd_half_m": float(np.sqrt((pe[half:, rec.root] ** 2).mean())) if rec.n_rows > 1 else None,
-            "followers": m,
+            "speed_mps": speed, "status": rec.status, "message": rec.message, "t_end_s": entry["t_end_s"],
+            "leader_rms_2nd_half_m": root.get("pos_err_rms_2nd_half_m"),
+            "followers": entry["followers"],
         }
-        for aid, r in m.items():
-            print(f"{name:<9}{aid:<10}{r['final_err_m']:>9.3f}{r['rms_2nd_half_m']:>16.3f}{r['max_bank_deg']:>14.1f}"
-                  f"{r['max_load_factor']:>7.2f}{r['max_alpha_deg']:>15.1f}  {status}")
+        for aid, r in entry["followers"].items() if rec.n_rows > 1 else ():
+            print(f"{name:<9}{aid:<10}{r['pos_err_final_m']:>9.3f}{r['pos_err_rms_2nd_half_m']:>16.3f}"
+                  f"{r['max_bank_deg']:>14.1f}{r['max_load_factor']:>7.2f}{r['max_alpha_deg']:>15.1f}  {status}")
         if rec.status != "ok":
             print(f"    {rec.message}")
     if args.json:
