@@ -278,11 +278,7 @@ def direct_after_run(get_fn, set_fn, rptr, wptr, raw, cols, v_prev, a_est, R_pat
     scan for faults; with ``more`` (another FDM step follows in this control step) also the next
     inner-loop step and its write. Returns the fault scan's code (0: none)."""
     read_nodes(get_fn, rptr, raw)
-    m = raw.shape[0]
-    wx = np.empty(m)
-    for j in range(m):
-        wx[j] = cmd[j, 0]
-    path_frame_update(raw, cols[C_V], v_prev, a_est, R_path, wx, h, tau)
+    path_frame_update(raw, cols[C_V], v_prev, a_est, R_path, cmd[:, 0], h, tau)  # a view: no copy per step
     code, _j = fault_scan(raw, cols[C_AGL], cols[C_GEAR], cols[C_ALPHA], cols[C_VT], alpha_stall, overspeed)
     if more:
         direct_autopilot_write(set_fn, wptr, raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf)

@@ -100,11 +100,8 @@ def _assemble(ctr, fpar, flown, raw, cols_state, R_path, a_est, cmd, cmd_f, surf
               g_m, xi_m, ex_m, g_virtual, g, xi, ex):
     """The agents' state (g, xi, ex) from the aircraft's (and a virtual root's)."""
     m = flown.shape[0]
-    wx = np.empty(m)
-    for j in range(m):
-        wx[j] = cmd_f[j, 0]
     c = cols_state
-    assemble_state(raw, c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], R_path, a_est, wx, surf,
+    assemble_state(raw, c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], R_path, a_est, cmd_f[:, 0], surf,
                    origin_ecef, ecef_to_ned, ctr[_PATH] == 1, g_m, xi_m, ex_m)
     for j in range(m):
         i = flown[j]
