@@ -31,7 +31,7 @@ import math
 from time import perf_counter
 
 import numpy as np
-from numba import carray, cfunc, njit, types
+from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
@@ -222,20 +222,65 @@ def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, 
     return LANE_OK
 
 
-# ------------------------------------------------------------------ the entry points, called through ctypes
+# ------------------------------------------------------------------ the entry point and its argument table
 # Numba's dispatcher checks the type of every argument on every call: about 90 ns an array, 4-5 µs for
-# _tick's 58, as much as a tenth of the whole step at N = 10. The entry points below are C functions
-# (numba.cfunc) of one argument, the address of a table that describes every array once for the run:
-# per argument five int64 slots, (data address, shape...), in _tick's order. One call costs ~0.3 µs.
-_KINDS = ("i1 f1 s s i2 i2 f2 i1 i1 f2 f2 f3 f1 f1 f2 f2 f2 f2 f2 f2 i1 f1 f2 f3 f2 f2 f2 "
-          "i1 i2 f2 i1 f1 f3 f3 f2 f2 b1 f1 f1 f3 f2 f3 f3 f2 f2 f4 f3 b2 f2 f2 f3 f1 g4 g4 i2 f2 i2 f2 "
-          # the knowledge tuple (fwformation.sim.knowledge.Knowledge.arrays), then the inner loop's estimated inputs
-          "i1 f1 i2 i2 i1 b2 f3 f2 f2 i1 f2 f2 f2 f3 i2 f3 f2 i2 f2 b1 f3 f3 f2 i2 f2 f2 f3").split()
-_KT = 58  # the knowledge tuple's first slot
-_NARGS = len(_KINDS)
-_SLOT = 5
-_XI_ARG, _RATES_ARG = 40, 41  # the reference-twist and feed-forward tables: replaced when they are refilled
+# _tick's 85, as much as a tenth of the whole step at N = 10. The entry point below takes two integers, the
+# address of a table that describes every array once for the run (per argument five int64 slots: data
+# address, shape...) and a flag; its dispatcher checks two integers (~0.2 µs a call, against ~0.7 µs for a
+# ctypes call of a C function, measured by tools/cosim_profile.py).
+#
+# ARGS is the one list of the arguments of _tick, in its order: (name, kind), the kind "s" an address (an
+# integer) or dtype letter and dimensions ("f2": float64, 2-D; "i" int64, "b" bool, "g" float32), "kt" the
+# knowledge tuple (fwformation.sim.knowledge), its arrays' kinds taken from its empty tuple. The table is
+# filled from it by name (_argument_table), the entry's unpacking is generated from it (_entry_source), and at
+# import both are checked against the parameter names of _tick and _begin_step: adding an array means adding
+# it to ARGS and to the kernel's parameters by the same name, and anything else fails at import.
+ARGS = (
+    ("ctr", "i1"), ("fpar", "f1"), ("get_fn", "s"), ("set_fn", "s"), ("rptr", "i2"), ("wptr", "i2"),
+    ("raw", "f2"), ("cols", "i1"), ("cols_state", "i1"), ("v_prev", "f2"), ("a_est", "f2"), ("R_path", "f3"),
+    ("alpha_stall", "f1"), ("overspeed", "f1"), ("gains", "f2"), ("lims", "f2"), ("trims", "f2"),
+    ("integ", "f2"), ("surf", "f2"), ("cmd_f", "f2"), ("flown", "i1"), ("origin_ecef", "f1"),
+    ("ecef_to_ned", "f2"), ("g_m", "f3"), ("xi_m", "f2"), ("ex_m", "f2"), ("g_virtual", "f2"),
+    # the compiled formation controller's arrays (FastFormationController) and its outputs
+    ("order", "i1"), ("ia", "i2"), ("fa", "f2"), ("cfg", "i1"), ("cf", "f1"), ("R_prev", "f3"), ("R_bar", "f3"),
+    ("craw", "f2"), ("cmd", "f2"), ("active", "b1"), ("pe", "f1"), ("ae", "f1"),
+    # the reference, its twist and feed-forward tables (replaced when they are refilled), the agents' state
+    ("g_ref", "f3"), ("xi_ref", "f2"), ("rates", "f3"), ("g", "f3"), ("xi", "f2"), ("ex", "f2"),
+    # the recorder's buffers
+    ("g_all", "f4"), ("cmd_all", "f3"), ("act_all", "b2"), ("pe_all", "f2"), ("ae_all", "f2"), ("ex_all", "f3"),
+    # the atmosphere (fwformation.backends.atmosphere) and the wind's nodes
+    ("atm_par", "f1"), ("atm_lo", "g4"), ("atm_hi", "g4"), ("wptr_wind", "i2"), ("wind_fps", "f2"),
+    ("tw_ptr", "i2"), ("wind_rec", "f2"),
+    # links and estimators, then the inner loop's estimated inputs
+    ("kt", "kt"), ("raw_m", "f2"), ("Rp_m", "f3"),
+)
 _DTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_, "g": np.float32}
+_LETTER = {np.dtype(v): k for k, v in _DTYPES.items()}
+
+
+def _kt_kinds() -> tuple:
+    """The knowledge tuple's kinds, from its empty version (fwformation.sim.knowledge)."""
+    from fwformation.sim.knowledge import _dummy_arrays
+
+    return tuple(f"{_LETTER[x.dtype]}{x.ndim}" for x in _dummy_arrays())
+
+
+def _flat_args() -> tuple:
+    """ARGS with the knowledge tuple expanded: ((name, kind, slot), ...), one slot per array or address."""
+    out = []
+    for name, kind in ARGS:
+        if kind == "kt":
+            out += [(f"{name}[{q}]", k) for q, k in enumerate(_kt_kinds())]
+        else:
+            out.append((name, kind))
+    return tuple((name, kind, a) for a, (name, kind) in enumerate(out))
+
+
+_FLAT = _flat_args()
+_SLOT_OF = {name: a for name, _kind, a in _FLAT}
+_KIND_OF = {name: kind for name, kind, _a in _FLAT}
+_NARGS = len(_FLAT)
+_SLOT = 5
 
 
 def _pointer_intrinsic(numba_type):
@@ -316,61 +361,85 @@ def _table(addr):
     return carray(_i64p(addr), (_SLOT * _NARGS,))
 
 
-@njit(cache=True)
-def _kt(t):
-    """The knowledge tuple from its 25 slots."""
-    o = _KT
-    return (_i1(t, o), _f1(t, o + 1), _i2(t, o + 2), _i2(t, o + 3), _i1(t, o + 4), _b2(t, o + 5), _f3(t, o + 6),
-            _f2(t, o + 7), _f2(t, o + 8), _i1(t, o + 9), _f2(t, o + 10), _f2(t, o + 11), _f2(t, o + 12),
-            _f3(t, o + 13), _i2(t, o + 14), _f3(t, o + 15), _f2(t, o + 16), _i2(t, o + 17), _f2(t, o + 18),
-            _b1(t, o + 19), _f3(t, o + 20), _f3(t, o + 21), _f2(t, o + 22), _i2(t, o + 23), _f2(t, o + 24))
+_READERS = {"f1", "f2", "f3", "f4", "g4", "i1", "i2", "b1", "b2"}
 
 
-@cfunc(types.int64(types.int64, types.int64), cache=True, error_model="numpy")
-def _entry_c(addr, begin):
-    """``_begin_step`` (``begin`` != 0) or ``_tick`` on the arguments the table at ``addr`` describes.
-    One C function for both: compiling it (once per machine, then cached) is most of the lane's
-    first-run cost, and ``_tick`` holds ``_begin_step`` anyway."""
-    t = _table(addr)
-    if begin:
-        return _begin_step(_i1(t, 0), _f1(t, 1), t[_SLOT * 3], _i2(t, 5), _f2(t, 6), _i1(t, 7), _f2(t, 10),
-                           _f3(t, 11), _f2(t, 14), _f2(t, 15), _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19),
-                           _i1(t, 20), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31), _f3(t, 32),
-                           _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
-                           _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46),
-                           _b2(t, 47), _f2(t, 48), _f2(t, 49), _f3(t, 50), _kt(t), _f2(t, _KT + 25),
-                           _f3(t, _KT + 26))
-    return _tick(_i1(t, 0), _f1(t, 1), t[_SLOT * 2], t[_SLOT * 3], _i2(t, 4), _i2(t, 5), _f2(t, 6), _i1(t, 7),
-                 _i1(t, 8), _f2(t, 9), _f2(t, 10), _f3(t, 11), _f1(t, 12), _f1(t, 13), _f2(t, 14), _f2(t, 15),
-                 _f2(t, 16), _f2(t, 17), _f2(t, 18), _f2(t, 19), _i1(t, 20), _f1(t, 21), _f2(t, 22), _f3(t, 23),
-                 _f2(t, 24), _f2(t, 25), _f2(t, 26), _i1(t, 27), _i2(t, 28), _f2(t, 29), _i1(t, 30), _f1(t, 31),
-                 _f3(t, 32), _f3(t, 33), _f2(t, 34), _f2(t, 35), _b1(t, 36), _f1(t, 37), _f1(t, 38), _f3(t, 39),
-                 _f2(t, 40), _f3(t, 41), _f3(t, 42), _f2(t, 43), _f2(t, 44), _f4(t, 45), _f3(t, 46), _b2(t, 47),
-                 _f2(t, 48), _f2(t, 49), _f3(t, 50), _f1(t, 51), _g4(t, 52), _g4(t, 53), _i2(t, 54), _f2(t, 55),
-                 _i2(t, 56), _f2(t, 57), _kt(t), _f2(t, _KT + 25), _f3(t, _KT + 26))
+def _unpack(name: str) -> str:
+    """The source text that makes argument ``name`` of ARGS from the table ``t``."""
+    kind = dict(ARGS).get(name)
+    if kind == "kt":
+        return "(" + ", ".join(_unpack(f"{name}[{q}]") for q in range(len(_kt_kinds()))) + ")"
+    kind, a = _KIND_OF[name], _SLOT_OF[name]
+    if kind == "s":
+        return f"t[{_SLOT * a}]"
+    if kind not in _READERS:
+        raise TypeError(f"fast lane argument {name}: no reader for kind {kind!r}")
+    return f"_{kind}(t, {a})"
 
 
-def _fill_slot(tab, a, kind, x):
+def _params(fn) -> list:
+    import inspect
+
+    return list(inspect.signature(getattr(fn, "py_func", fn)).parameters)
+
+
+def _entry_source() -> str:
+    """The entry point's source, generated from ARGS, checked against the kernels' parameter names."""
+    tick, begin = _params(_tick), _params(_begin_step)
+    names = [name for name, _kind in ARGS]
+    if tick != names:
+        raise TypeError(f"fast lane: _tick's parameters {tick} are not ARGS's names {names}")
+    missing = [p for p in begin if p not in names]
+    if missing:
+        raise TypeError(f"fast lane: _begin_step's parameters {missing} are not in ARGS")
+    return ("def _entry(addr, begin):\n"
+            "    t = _table(addr)\n"
+            "    if begin:\n"
+            f"        return _begin_step({', '.join(_unpack(p) for p in begin)})\n"
+            f"    return _tick({', '.join(_unpack(p) for p in tick)})\n")
+
+
+# compiled under this file's name, so that Numba caches it (the cache is stamped with this file; ARGS lives here)
+exec(compile(_entry_source(), __file__, "exec"), globals())  # defines _entry  # noqa: S102
+_entry = njit(cache=True, error_model="numpy")(_entry)  # noqa: F821
+_entry.__doc__ = """``_begin_step`` (``begin`` != 0) or ``_tick`` on the arguments the table at ``addr`` describes
+(generated from :data:`ARGS`). One function for both: compiling it (once per machine, then cached) is most
+of the lane's first-run cost, and ``_tick`` holds ``_begin_step`` anyway."""
+
+
+def _fill_slot(tab, a, kind, x, name="?"):
     """Describe argument ``a`` (an array of ``kind``, or an address for ``s``) in the table."""
     o = _SLOT * a
     if kind == "s":
         tab[o] = int(x)
         return
     want = _DTYPES[kind[0]]
-    if x.dtype != want or x.ndim != int(kind[1]) or not x.flags.c_contiguous:
-        raise TypeError(f"fast lane argument {a}: want a C-contiguous {want.__name__} array of {kind[1]} "
-                        f"dimensions, got {x.dtype} {x.shape} (contiguous: {x.flags.c_contiguous})")
+    if not isinstance(x, np.ndarray) or x.dtype != want or x.ndim != int(kind[1]) or not x.flags.c_contiguous:
+        got = f"{x.dtype} {x.shape} (contiguous: {x.flags.c_contiguous})" if isinstance(x, np.ndarray) else type(x).__name__
+        raise TypeError(f"fast lane argument {a} ({name}): want a C-contiguous {want.__name__} array of {kind[1]} "
+                        f"dimensions, got {got}")
     tab[o] = x.ctypes.data
     tab[o + 1:o + 1 + x.ndim] = x.shape
 
 
-def _argument_table(args) -> np.ndarray:
-    if len(args) != len(_KINDS):
-        raise TypeError(f"fast lane: {len(args)} arguments for {len(_KINDS)}")
-    tab = np.zeros(_SLOT * len(_KINDS), dtype=np.int64)
-    for a, (kind, x) in enumerate(zip(_KINDS, args)):
-        _fill_slot(tab, a, kind, x)
-    return tab
+def _argument_table(args: dict) -> tuple[np.ndarray, list]:
+    """``(table, arrays)`` from ``args`` (ARGS's names to arrays, ``kt`` a tuple); ``arrays`` keeps them alive."""
+    if set(args) != {name for name, _kind in ARGS}:
+        raise TypeError(f"fast lane: arguments {sorted(set(args) ^ {n for n, _k in ARGS})} missing or unknown")
+    tab = np.zeros(_SLOT * _NARGS, dtype=np.int64)
+    keep = []
+    for name, kind in ARGS:
+        x = args[name]
+        if kind == "kt":
+            if len(x) != len(_kt_kinds()):
+                raise TypeError(f"fast lane: {len(x)} arrays in {name} for {len(_kt_kinds())}")
+            for q, y in enumerate(x):
+                _fill_slot(tab, _SLOT_OF[f"{name}[{q}]"], _KIND_OF[f"{name}[{q}]"], y, f"{name}[{q}]")
+                keep.append(y)
+        else:
+            _fill_slot(tab, _SLOT_OF[name], kind, x, name)
+            keep.append(x)
+    return tab, keep
 
 
 def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=None, flush=None, flush_every=None,
@@ -431,19 +500,25 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
     kt = know.arrays() if know is not None else _dummy_arrays()
     table = c64(table, dtype=np.float64)
     xi_table = c64(xi_table, dtype=np.float64)
-    args = [ctr, fpar, get_fn, set_fn, rptr, wptr, be.raw, be.cols_fused, be.cols_state, be.v_prev, be.a_est,
-            be.R_path, be.alpha_stall, be.overspeed, gains, lims, trims, integ, be.surf, cmd_f, flown,
-            c64(be._origin_ecef, dtype=np.float64), c64(be._ecef_to_ned, dtype=np.float64), g_m, xi_m, ex_m, g_virtual,
-            *cl, g_ref, xi_table, table, g, xi, ex, *rec,
-            be.atm_par, be.atm_lo, be.atm_hi, getattr(be, "wptr_wind", np.zeros((m, 3), dtype=np.int64)), be.wind_fps,
-            getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), be.wind_rec,
-            *kt, np.zeros_like(be.raw), np.zeros_like(be.R_path)]
-    tab = _argument_table(args)  # args keeps every array alive while the table points at it
+    args = dict(
+        ctr=ctr, fpar=fpar, get_fn=get_fn, set_fn=set_fn, rptr=rptr, wptr=wptr, raw=be.raw, cols=be.cols_fused,
+        cols_state=be.cols_state, v_prev=be.v_prev, a_est=be.a_est, R_path=be.R_path, alpha_stall=be.alpha_stall,
+        overspeed=be.overspeed, gains=gains, lims=lims, trims=trims, integ=integ, surf=be.surf, cmd_f=cmd_f,
+        flown=flown, origin_ecef=c64(be._origin_ecef, dtype=np.float64),
+        ecef_to_ned=c64(be._ecef_to_ned, dtype=np.float64), g_m=g_m, xi_m=xi_m, ex_m=ex_m, g_virtual=g_virtual,
+        **dict(zip(("order", "ia", "fa", "cfg", "cf", "R_prev", "R_bar", "craw", "cmd", "active", "pe", "ae"), cl)),
+        g_ref=g_ref, xi_ref=xi_table, rates=table, g=g, xi=xi, ex=ex,
+        **dict(zip(("g_all", "cmd_all", "act_all", "pe_all", "ae_all", "ex_all"), rec)),
+        atm_par=be.atm_par, atm_lo=be.atm_lo, atm_hi=be.atm_hi,
+        wptr_wind=getattr(be, "wptr_wind", np.zeros((m, 3), dtype=np.int64)), wind_fps=be.wind_fps,
+        tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
+        kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path))
+    tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
     addr = int(tab.ctypes.data)
-    entry = _entry_c.ctypes
+    entry = _entry
     runs = be._runs
     every = int(flush_every) if flush is not None else K + 2
-    t_run = t_tick = 0.0  # where the time goes (three clock reads per FDM step, ~0.1 µs): backend.lane_times
+    t_run = t_tick = 0.0  # where the time goes (two clock reads per FDM step, ~0.2 µs): backend.lane_times
     try:
         code = entry(addr, 1)
         done = next_report = int(ctr[_ROWS])
@@ -452,36 +527,41 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         if code == LANE_OK and ctr[_ROWS] >= next_flush:
             ctr[_ROW0] = flush(int(ctr[_ROWS]))
             next_flush = int(ctr[_ROW0]) + every
+        t0 = perf_counter()
         while code == LANE_OK:
-            t0 = perf_counter()
             for run in runs:
                 run()
             t1 = perf_counter()
             code = entry(addr, 0)
-            t_tick += perf_counter() - t1
+            t2 = perf_counter()
             t_run += t1 - t0
+            t_tick += t2 - t1
+            t0 = t2  # the clock read that ends this step's call starts the next step's run()
             if code == LANE_OK:  # the next FDM step of this control step
                 continue
             if code == LANE_REFILL:
                 table, xi_table, start = tables_at(int(ctr[_K]))
-                table = args[_RATES_ARG] = c64(table, dtype=np.float64)
-                xi_table = args[_XI_ARG] = c64(xi_table, dtype=np.float64)
-                _fill_slot(tab, _RATES_ARG, _KINDS[_RATES_ARG], table)
-                _fill_slot(tab, _XI_ARG, _KINDS[_XI_ARG], xi_table)
+                table = args["rates"] = c64(table, dtype=np.float64)  # args: holds them alive
+                xi_table = args["xi_ref"] = c64(xi_table, dtype=np.float64)
+                _fill_slot(tab, _SLOT_OF["rates"], _KIND_OF["rates"], table, "rates")
+                _fill_slot(tab, _SLOT_OF["xi_ref"], _KIND_OF["xi_ref"], xi_table, "xi_ref")
                 ctr[_RSTART] = start
                 if ctr[_ROWS] >= next_flush:
                     ctr[_ROW0] = flush(int(ctr[_ROWS]))
                     next_flush = int(ctr[_ROW0]) + every
                 code = entry(addr, 1)
+                t0 = perf_counter()  # the hand-offs here and below are neither run() nor the compiled call
             elif code == LANE_ROW:
                 code = LANE_OK
             if code == LANE_OK and ctr[_ROWS] >= next_flush:  # a row was recorded and filled the buffers: hand them off
                 ctr[_ROW0] = flush(int(ctr[_ROWS]))
                 next_flush = int(ctr[_ROW0]) + every
+                t0 = perf_counter()
             if progress is not None and ctr[_ROWS] >= next_report:
                 progress(int(ctr[_ROWS]) - done)
                 done = int(ctr[_ROWS])
                 next_report = done + 100
+                t0 = perf_counter()
         if code == LANE_BACKEND_FAULT:
             be._check_faults()  # raises, saying what and who
         ids = be.scn.dag.ids
