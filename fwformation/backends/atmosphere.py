@@ -630,10 +630,15 @@ def _field_value(par, lo, hi, x, y, z):
     gz = (par[r + 2] * x + par[r + 5] * y + par[r + 8] * z) / d
     fx, fy, fz = math.floor(gx), math.floor(gy), math.floor(gz)
     u, v, w = gx - fx, gy - fy, gz - fz
-    i, j, l = int(fx) % n, int(fy) % n, int(fz) % n
-    i1 = i + 1 if i + 1 < n else 0
-    j1 = j + 1 if j + 1 < n else 0
-    l1 = l + 1 if l + 1 < n else 0
+    if n & (n - 1) == 0:  # a power of two (the default 128): the same wrap by a mask, without three divisions
+        msk = n - 1
+        i, j, l = int(fx) & msk, int(fy) & msk, int(fz) & msk
+        i1, j1, l1 = (i + 1) & msk, (j + 1) & msk, (l + 1) & msk
+    else:
+        i, j, l = int(fx) % n, int(fy) % n, int(fz) % n
+        i1 = i + 1 if i + 1 < n else 0
+        j1 = j + 1 if j + 1 < n else 0
+        l1 = l + 1 if l + 1 < n else 0
     b0, b1, b2 = _corners(hi, i, i1, j, j1, l, l1, u, v, w)
     return a0 + b0, a1 + b1, a2 + b2
 

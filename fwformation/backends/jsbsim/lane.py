@@ -58,9 +58,10 @@ assert _ROWS == ROWS_SLOT  # the recorder reads the steps recorded there (Record
 
 @njit(cache=True, error_model="numpy")
 def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt):
+                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, src_ff):
     """Step ``ctr[_K]``'s controller on the state ``g`` and its row; returns a LANE_ code.
-    ``kt``: the links' and estimators' arrays (fwformation.sim.knowledge; inactive: none)."""
+    ``kt``: the links' and estimators' arrays (fwformation.sim.knowledge; inactive: none); ``src_ff`` (N, 6):
+    the scratch the exact P-RTI feed-forward's reported twists go to (allocated once per run, not per step)."""
     k = ctr[_K]
     n = g.shape[0]
     r = k - ctr[_ROW0]  # the row of the recorder's buffer
@@ -75,7 +76,7 @@ def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, 
     if ctr[_MEAS]:
         src = xi
     elif cfg[5]:  # exact P-RTI feed-forward: the twists the agents report, filled by _step
-        src = np.empty((n, 6))
+        src = src_ff
     else:
         src = cmd
     know = kt[0][_KI_ACTIVE] != 0
@@ -116,8 +117,8 @@ def _flown_commands(cmd, flown, cmd_f):
 
 @njit(cache=True, error_model="numpy")
 def _assemble(ctr, fpar, flown, raw, cols_state, R_path, a_est, cmd, cmd_f, surf, origin_ecef, ecef_to_ned,
-              g_m, xi_m, ex_m, g_virtual, g, xi, ex, wind_rec):
-    """The agents' state (g, xi, ex) from the aircraft's (and a virtual root's)."""
+              g_m, xi_m, ex_m, g_virtual, g, xi, ex, wind_rec, out):
+    """The agents' state (g, xi, ex) from the aircraft's (and a virtual root's); ``out`` (4, 4): scratch."""
     m = flown.shape[0]
     c = cols_state
     assemble_state(raw, c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], wind_rec, R_path, a_est, cmd_f[:, 0], surf,
@@ -133,7 +134,6 @@ def _assemble(ctr, fpar, flown, raw, cols_state, R_path, a_est, cmd, cmd_f, surf
             ex[i, q] = ex_m[j, q]
     if ctr[_VIRT]:
         r = ctr[_ROOT]
-        out = np.empty((4, 4))
         _integrate_one(g_virtual, cmd[r], fpar[2], out)
         for a in range(4):
             for b in range(4):
@@ -166,7 +166,7 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
           gains, lims, trims, integ, surf, cmd_f, flown, origin_ecef, ecef_to_ned, g_m, xi_m, ex_m, g_virtual,
           order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae, g_ref, xi_ref, rates, g, xi, ex,
           g_all, cmd_all, act_all, pe_all, ae_all, ex_all, atm_par, atm_lo, atm_hi, wptr_wind, wind_fps, tw_ptr,
-          wind_rec, kt, raw_m, Rp_m):
+          wind_rec, kt, raw_m, Rp_m, tmp44, src_ff):
     """After the FDMs' ``run()``: see the module docstring. Returns a LANE_ code."""
     h, tau, dt = fpar[0], fpar[1], fpar[2]
     more = ctr[_S] + 1 < ctr[_KSUB]
@@ -190,9 +190,9 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
     if fpar[4] != 0.0:  # JSBSim's own turbulence: record its total wind of the step just flown
         read_nodes(get_fn, tw_ptr, wind_rec)
     _assemble(ctr, fpar, flown, raw, cols_state, R_path, a_est, cmd, cmd_f, surf, origin_ecef, ecef_to_ned,
-              g_m, xi_m, ex_m, g_virtual, g, xi, ex, wind_rec)
+              g_m, xi_m, ex_m, g_virtual, g, xi, ex, wind_rec, tmp44)
     k = ctr[_K]
-    out = np.empty((4, 4))
+    out = tmp44
     _integrate_one(g_ref[0], xi_ref[k - ctr[_RSTART]], dt, out)
     for a in range(4):
         for b in range(4):
@@ -203,17 +203,19 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
         return LANE_REFILL  # the caller refills the feed-forward and reference tables, then calls _begin_step
     code = _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                        cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                       g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m)
+                       g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m,
+                       src_ff)
     return LANE_ROW if code == LANE_OK else code
 
 
 @njit(cache=True, error_model="numpy")
 def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                 cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m):
+                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m, src_ff):
     """Controller and row of step ``ctr[_K]``, then the first FDM step's inner loop and write."""
     code = _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                               g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt)
+                               g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt,
+                               src_ff)
     if code != LANE_OK:
         return code
     _flown_commands(cmd, flown, cmd_f)
@@ -253,6 +255,9 @@ ARGS = (
     ("tw_ptr", "i2"), ("wind_rec", "f2"),
     # links and estimators, then the inner loop's estimated inputs
     ("kt", "kt"), ("raw_m", "f2"), ("Rp_m", "f3"),
+    # scratch, allocated once per run: a 4x4 (the reference's and a virtual root's step), the exact
+    # feed-forward's reported twists (N, 6)
+    ("tmp44", "f2"), ("src_ff", "f2"),
 )
 _DTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_, "g": np.float32}
 _LETTER = {np.dtype(v): k for k, v in _DTYPES.items()}
@@ -512,7 +517,7 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         atm_par=be.atm_par, atm_lo=be.atm_lo, atm_hi=be.atm_hi,
         wptr_wind=getattr(be, "wptr_wind", np.zeros((m, 3), dtype=np.int64)), wind_fps=be.wind_fps,
         tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
-        kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path))
+        kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path), tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)))
     tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
     addr = int(tab.ctypes.data)
     entry = _entry
