@@ -517,7 +517,7 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
         # interleaved: each co-sim run beside a bare loop timed just before it, so that the VM's
         # drifts in speed (up to 2x over minutes here) hit both sides of every ratio alike
         bares, cpus, cos, co40s, wholes, splits, ratios, ratios40 = [], [], [], [], [], [], [], []
-        turbs, ratios_turb = [], []
+        turbs, ratios_turb, splits_turb = [], [], []
         for _ in range(repeats):
             c0, t0 = time.process_time(), time.perf_counter()
             loop()
@@ -534,8 +534,9 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
                 ratios.append(co / bare_r)
                 ratios40.append(co40 / bare_r)
             if turb_once is not None:
-                tu = turb_once()[0]
+                tu, _whole, split_turb = turb_once()
                 turbs.append(tu)
+                splits_turb.append(split_turb)
                 ratios_turb.append(tu / bare_r)
         med = statistics.median
         row.update({"bare_s_per_aircraft_step": med(bares), "bare_times_s": [b * steps * n for b in bares],
@@ -557,12 +558,15 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
             row["cosim_turbulence_over_bare_runs"] = ratios_turb
             row["cosim_turbulence_over_bare_fastest"] = min(turbs) / min(bares)
             row["cosim_turbulence_environment"] = dict(TURBULENCE_ENV)
-            if all(splits):  # inside the co-sim (fast lane): JSBSim's run() calls, the compiled calls, the rest
-                row["cosim_run_s_per_aircraft_step"] = med(sp["run_s"] for sp in splits)
-                row["cosim_compiled_s_per_aircraft_step"] = med(sp["compiled_s"] for sp in splits)
-                row["cosim_other_s_per_aircraft_step"] = max(
-                    row["cosim_s_per_aircraft_step"] - row["cosim_run_s_per_aircraft_step"]
-                    - row["cosim_compiled_s_per_aircraft_step"], 0.0)
+            if all(splits_turb):
+                row["cosim_turbulence_run_s_per_aircraft_step"] = med(sp["run_s"] for sp in splits_turb)
+                row["cosim_turbulence_compiled_s_per_aircraft_step"] = med(sp["compiled_s"] for sp in splits_turb)
+        if cos and all(splits):  # inside the co-sim (fast lane): JSBSim's run() calls, the compiled calls, the rest
+            row["cosim_run_s_per_aircraft_step"] = med(sp["run_s"] for sp in splits)
+            row["cosim_compiled_s_per_aircraft_step"] = med(sp["compiled_s"] for sp in splits)
+            row["cosim_other_s_per_aircraft_step"] = max(
+                row["cosim_s_per_aircraft_step"] - row["cosim_run_s_per_aircraft_step"]
+                - row["cosim_compiled_s_per_aircraft_step"], 0.0)
         rows.append(row)
     return {
         "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "straight and level, 25 m/s, 100 m",
@@ -753,8 +757,9 @@ def print_report(res: dict) -> None:
             r = r10[0]
             print(f"   where the co-sim's {r['cosim_s_per_aircraft_step'] * 1e6:.1f} us go at N = 10 (120 Hz): JSBSim's run() "
                   f"{r['cosim_run_s_per_aircraft_step'] * 1e6:.1f} (bare loop {r['bare_s_per_aircraft_step'] * 1e6:.1f}), "
-                  f"the compiled call {r['cosim_compiled_s_per_aircraft_step'] * 1e6:.1f}, "
-                  f"the rest {r['cosim_other_s_per_aircraft_step'] * 1e6:.1f}")
+                  f"the compiled call {r['cosim_compiled_s_per_aircraft_step'] * 1e6:.2f}, "
+                  f"the rest {r['cosim_other_s_per_aircraft_step'] * 1e6:.2f} (medians; tools/cosim_profile.py: "
+                  f"the compiled call's pieces)")
         if r10:
             v = r10[0]["cosim_over_bare"]
             print(f"   target co-sim/bare <= {TARGET_COSIM_OVER_BARE} at N = 10 (controller at 120 Hz): "
@@ -767,6 +772,9 @@ def print_report(res: dict) -> None:
                       f"{r10[0]['cosim_turbulence_s_per_aircraft_step'] * 1e6:.1f} us, {v:.2f}x bare "
                       f"(target <= {TARGET_COSIM_OVER_BARE}: {'met' if v <= TARGET_COSIM_OVER_BARE else 'MISSED'}; "
                       f"fastest / fastest {r10[0]['cosim_turbulence_over_bare_fastest']:.2f})")
+                if r10[0].get("cosim_turbulence_run_s_per_aircraft_step") is not None:
+                    print(f"   (with turbulence: JSBSim's run() {r10[0]['cosim_turbulence_run_s_per_aircraft_step'] * 1e6:.1f}, "
+                          f"the compiled call {r10[0]['cosim_turbulence_compiled_s_per_aircraft_step'] * 1e6:.2f})")
         print()
     if "knowledge" in res:
         kw = res["knowledge"]
