@@ -85,13 +85,14 @@ def _rep_wind(r, par, lo, hi, raw, cs, origin, e2n, t, out):
 
 
 _TMP44, _SRCFF = L._SLOT_OF["tmp44"], L._SLOT_OF["src_ff"]
+O = L._OFFS  # where each argument starts in the table
 
 
 @njit(cache=False)
 def _t_inner(r, addr):
     t = L._table(addr)
-    raw, cols, a_est, R_path, cmd_f = L._f2(t, 6), L._i1(t, 7), L._f2(t, 10), L._f3(t, 11), L._f2(t, 19)
-    gains, lims, trims, integ, surf, fpar = L._f2(t, 14), L._f2(t, 15), L._f2(t, 16), L._f2(t, 17), L._f2(t, 18), L._f1(t, 1)
+    raw, cols, a_est, R_path, cmd_f = L._f2(t, O[6]), L._i1(t, O[7]), L._f2(t, O[10]), L._f3(t, O[11]), L._f2(t, O[19])
+    gains, lims, trims, integ, surf, fpar = L._f2(t, O[14]), L._f2(t, O[15]), L._f2(t, O[16]), L._f2(t, O[17]), L._f2(t, O[18]), L._f1(t, O[1])
     for _ in range(r):
         K.inner_loop(raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, fpar[0], surf)
 
@@ -100,9 +101,9 @@ def _t_inner(r, addr):
 def _t_assemble(r, addr):
     t = L._table(addr)
     for _ in range(r):
-        L._assemble(L._i1(t, 0), L._f1(t, 1), L._i1(t, 20), L._f2(t, 6), L._i1(t, 8), L._f3(t, 11), L._f2(t, 10),
-                    L._f2(t, 35), L._f2(t, 19), L._f2(t, 18), L._f1(t, 21), L._f2(t, 22), L._f3(t, 23), L._f2(t, 24),
-                    L._f2(t, 25), L._f2(t, 26), L._f3(t, 42), L._f2(t, 43), L._f2(t, 44), L._f2(t, 57), L._f2(t, _TMP44))
+        L._assemble(L._i1(t, O[0]), L._f1(t, O[1]), L._i1(t, O[20]), L._f2(t, O[6]), L._i1(t, O[8]), L._f3(t, O[11]), L._f2(t, O[10]),
+                    L._f2(t, O[35]), L._f2(t, O[19]), L._f2(t, O[18]), L._f1(t, O[21]), L._f2(t, O[22]), L._f3(t, O[23]), L._f2(t, O[24]),
+                    L._f2(t, O[25]), L._f2(t, O[26]), L._f3(t, O[42]), L._f2(t, O[43]), L._f2(t, O[44]), L._f2(t, O[57]), L._f2(t, O[_TMP44]))
 
 
 _ns = {k: getattr(L, k) for k in ("_f1", "_f2", "_f3", "_f4", "_g4", "_i1", "_i2", "_b1", "_b2")}
@@ -113,16 +114,16 @@ _kt = njit(cache=False)(_ns["_kt"])
 @njit(cache=False)
 def _t_control(r, addr):
     t = L._table(addr)
-    ctr = L._i1(t, 0)
+    ctr = L._i1(t, O[0])
     k0, rows0 = ctr[L._K], ctr[L._ROWS]
     s = 0
     for _ in range(r):
         ctr[L._K] = k0
-        s += L._control_and_record(ctr, L._f1(t, 1), L._i1(t, 27), L._i2(t, 28), L._f2(t, 29), L._i1(t, 30),
-                                   L._f1(t, 31), L._f3(t, 32), L._f3(t, 33), L._f2(t, 34), L._f2(t, 35), L._b1(t, 36),
-                                   L._f1(t, 37), L._f1(t, 38), L._f3(t, 39), L._f2(t, 40), L._f3(t, 41), L._f3(t, 42),
-                                   L._f2(t, 43), L._f2(t, 44), L._f4(t, 45), L._f3(t, 46), L._b2(t, 47), L._f2(t, 48),
-                                   L._f2(t, 49), L._f3(t, 50), _kt(t), L._f2(t, _SRCFF))
+        s += L._control_and_record(ctr, L._f1(t, O[1]), L._i1(t, O[27]), L._i2(t, O[28]), L._f2(t, O[29]), L._i1(t, O[30]),
+                                   L._f1(t, O[31]), L._f3(t, O[32]), L._f3(t, O[33]), L._f2(t, O[34]), L._f2(t, O[35]), L._b1(t, O[36]),
+                                   L._f1(t, O[37]), L._f1(t, O[38]), L._f3(t, O[39]), L._f2(t, O[40]), L._f3(t, O[41]), L._f3(t, O[42]),
+                                   L._f2(t, O[43]), L._f2(t, O[44]), L._f4(t, O[45]), L._f3(t, O[46]), L._b2(t, O[47]), L._f2(t, O[48]),
+                                   L._f2(t, O[49]), L._f3(t, O[50]), _kt(t), L._f2(t, O[_SRCFF]))
     ctr[L._K], ctr[L._ROWS] = k0, rows0
     return s
 
@@ -130,10 +131,10 @@ def _t_control(r, addr):
 @njit(cache=False)
 def _t_wind(r, addr):
     t = L._table(addr)
-    raw, cs = L._f2(t, 6), L._i1(t, 8)
+    raw, cs = L._f2(t, O[6]), L._i1(t, O[8])
     for q in range(r):
-        atm.wind_update(L._f1(t, 51), L._g4(t, 52), L._g4(t, 53), raw, cs[0], cs[1], cs[2], L._f1(t, 21),
-                        L._f2(t, 22), 1.0 + q * 1e-6, L._f2(t, 55))
+        atm.wind_update(L._f1(t, O[51]), L._g4(t, O[52]), L._g4(t, O[53]), raw, cs[0], cs[1], cs[2], L._f1(t, O[21]),
+                        L._f2(t, O[22]), 1.0 + q * 1e-6, L._f2(t, O[55]))
 
 
 _SNAPSHOT = []

@@ -60,28 +60,36 @@ def test_the_generated_unpacking_reads_each_argument_from_its_own_slot_with_its_
             for name, e in subs:
                 slot, want = L._SLOT_OF[name], L._KIND_OF[name]
                 if want == "s":  # an address: the slot's first word
-                    assert isinstance(e, ast.Subscript) and e.slice.value == L._SLOT * slot
+                    assert isinstance(e, ast.Subscript) and e.slice.value == L._OFFS[slot]
                 else:
                     assert isinstance(e, ast.Call) and e.func.id == f"_{want}"
-                    assert e.args[1].value == slot
+                    assert e.args[1].value == L._OFFS[slot]
 
 
 def test_the_table_holds_each_array_where_the_unpacking_reads_it():
     args = _args()
     tab, keep = L._argument_table(args)
-    assert tab.shape == (L._SLOT * L._NARGS,)
+    assert tab.shape == (L._TABLE_LEN,)
     for name, kind, slot in L._FLAT:
         base = name.split("[")[0]
         x = args[base][int(name[len(base) + 1:-1])] if "[" in name else args[base]
-        o = L._SLOT * slot
+        o = L._OFFS[slot]
         if kind == "s":
             assert tab[o] == x
         else:
             assert tab[o] == x.ctypes.data
             assert list(tab[o + 1:o + 1 + x.ndim]) == list(x.shape)
             assert any(y is x for y in keep)
-    # the slots are the flattened list's positions, every one used once
+    # the slots are the flattened list's positions, every one used once, and the table's words are
+    # each argument's own: every word written belongs to exactly one argument
     assert sorted(L._SLOT_OF.values()) == list(range(L._NARGS))
+    owner = np.full(L._TABLE_LEN, -1)
+    for _name, kind, slot in L._FLAT:
+        width = 1 if kind == "s" else 1 + int(kind[1])
+        o = L._OFFS[slot]
+        assert (owner[o:o + width] == -1).all()
+        owner[o:o + width] = slot
+    assert (owner >= 0).all()
 
 
 def test_a_missing_or_unknown_argument_is_refused():

@@ -227,8 +227,8 @@ def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, 
 # ------------------------------------------------------------------ the entry point and its argument table
 # Numba's dispatcher checks the type of every argument on every call: about 90 ns an array, 4-5 µs for
 # _tick's 85, as much as a tenth of the whole step at N = 10. The entry point below takes two integers, the
-# address of a table that describes every array once for the run (per argument five int64 slots: data
-# address, shape...) and a flag; its dispatcher checks two integers (~0.2 µs a call, against ~0.7 µs for a
+# address of a table that describes every array once for the run (per argument its data address and shape,
+# packed: _OFFS) and a flag; its dispatcher checks two integers (~0.2 µs a call, against ~0.7 µs for a
 # ctypes call of a C function, measured by tools/cosim_profile.py).
 #
 # ARGS is the one list of the arguments of _tick, in its order: (name, kind), the kind "s" an address (an
@@ -285,7 +285,10 @@ _FLAT = _flat_args()
 _SLOT_OF = {name: a for name, _kind, a in _FLAT}
 _KIND_OF = {name: kind for name, kind, _a in _FLAT}
 _NARGS = len(_FLAT)
-_SLOT = 5
+#: where each argument of _FLAT starts in the table: an address takes one int64, an array its data address and its
+#: shape (1 + ndim), packed one after the other (the table is read whole at every call: the fewer cache lines the better)
+_OFFS = tuple(int(x) for x in np.cumsum([0] + [1 if k == "s" else 1 + int(k[1]) for _n, k, _a in _FLAT])[:-1])
+_TABLE_LEN = _OFFS[-1] + (1 if _FLAT[-1][1] == "s" else 1 + int(_FLAT[-1][1][1]))
 
 
 def _pointer_intrinsic(numba_type):
@@ -308,62 +311,53 @@ _f32p = _pointer_intrinsic(types.float32)
 
 
 @njit(cache=True)
-def _f1(t, a):
-    o = _SLOT * a
+def _f1(t, o):
     return carray(_f64p(t[o]), (t[o + 1],))
 
 
 @njit(cache=True)
-def _f2(t, a):
-    o = _SLOT * a
+def _f2(t, o):
     return carray(_f64p(t[o]), (t[o + 1], t[o + 2]))
 
 
 @njit(cache=True)
-def _f3(t, a):
-    o = _SLOT * a
+def _f3(t, o):
     return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3]))
 
 
 @njit(cache=True)
-def _f4(t, a):
-    o = _SLOT * a
+def _f4(t, o):
     return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3], t[o + 4]))
 
 
 @njit(cache=True)
-def _g4(t, a):
-    o = _SLOT * a
+def _g4(t, o):
     return carray(_f32p(t[o]), (t[o + 1], t[o + 2], t[o + 3], t[o + 4]))
 
 
 @njit(cache=True)
-def _i1(t, a):
-    o = _SLOT * a
+def _i1(t, o):
     return carray(_i64p(t[o]), (t[o + 1],))
 
 
 @njit(cache=True)
-def _i2(t, a):
-    o = _SLOT * a
+def _i2(t, o):
     return carray(_i64p(t[o]), (t[o + 1], t[o + 2]))
 
 
 @njit(cache=True)
-def _b1(t, a):
-    o = _SLOT * a
+def _b1(t, o):
     return carray(_b8p(t[o]), (t[o + 1],))
 
 
 @njit(cache=True)
-def _b2(t, a):
-    o = _SLOT * a
+def _b2(t, o):
     return carray(_b8p(t[o]), (t[o + 1], t[o + 2]))
 
 
 @njit(cache=True)
 def _table(addr):
-    return carray(_i64p(addr), (_SLOT * _NARGS,))
+    return carray(_i64p(addr), (_TABLE_LEN,))
 
 
 _READERS = {"f1", "f2", "f3", "f4", "g4", "i1", "i2", "b1", "b2"}
@@ -376,10 +370,10 @@ def _unpack(name: str) -> str:
         return "(" + ", ".join(_unpack(f"{name}[{q}]") for q in range(len(_kt_kinds()))) + ")"
     kind, a = _KIND_OF[name], _SLOT_OF[name]
     if kind == "s":
-        return f"t[{_SLOT * a}]"
+        return f"t[{_OFFS[a]}]"
     if kind not in _READERS:
         raise TypeError(f"fast lane argument {name}: no reader for kind {kind!r}")
-    return f"_{kind}(t, {a})"
+    return f"_{kind}(t, {_OFFS[a]})"
 
 
 def _params(fn) -> list:
@@ -413,8 +407,8 @@ of the lane's first-run cost, and ``_tick`` holds ``_begin_step`` anyway."""
 
 
 def _fill_slot(tab, a, kind, x, name="?"):
-    """Describe argument ``a`` (an array of ``kind``, or an address for ``s``) in the table."""
-    o = _SLOT * a
+    """Describe argument ``a`` of _FLAT (an array of ``kind``, or an address for ``s``) in the table."""
+    o = _OFFS[a]
     if kind == "s":
         tab[o] = int(x)
         return
@@ -431,7 +425,7 @@ def _argument_table(args: dict) -> tuple[np.ndarray, list]:
     """``(table, arrays)`` from ``args`` (ARGS's names to arrays, ``kt`` a tuple); ``arrays`` keeps them alive."""
     if set(args) != {name for name, _kind in ARGS}:
         raise TypeError(f"fast lane: arguments {sorted(set(args) ^ {n for n, _k in ARGS})} missing or unknown")
-    tab = np.zeros(_SLOT * _NARGS, dtype=np.int64)
+    tab = np.zeros(_TABLE_LEN, dtype=np.int64)
     keep = []
     for name, kind in ARGS:
         x = args[name]
