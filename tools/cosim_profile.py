@@ -72,18 +72,6 @@ def _rep_fault(r, raw, cols, alpha_stall, overspeed):
     return s
 
 
-@njit(cache=False)
-def _rep_inner(r, raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, h, surf):
-    for _ in range(r):
-        K.inner_loop(raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, h, surf)
-
-
-@njit(cache=False)
-def _rep_wind(r, par, lo, hi, raw, cs, origin, e2n, t, out):
-    for q in range(r):
-        atm.wind_update(par, lo, hi, raw, cs[0], cs[1], cs[2], origin, e2n, t + q * 1e-6, out)
-
-
 _TMP44, _SRCFF = L._SLOT_OF["tmp44"], L._SLOT_OF["src_ff"]
 O = L._OFFS  # where each argument starts in the table
 
@@ -181,11 +169,8 @@ def profile(args_list, repeats, reps, addr=None):
         "write surfaces (write_nodes)": lambda r: _rep_write(r, set_fn, wptr, surf),
         "path frame update": lambda r: _rep_frame(r, raw, cols, v_prev, a_est, R_path, cmd_f, h, tau),
         "fault scan": lambda r: _rep_fault(r, raw, cols, alpha_stall, overspeed),
-        "inner loop": lambda r: _rep_inner(r, raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, h, surf),
     }
     if fpar[3] != 0.0:
-        pieces["wind sample (wind_update)"] = lambda r: _rep_wind(r, par, lo, hi, raw, cols_state, origin, e2n, 1.0,
-                                                                  wind_fps)
         pieces["write wind (write_nodes)"] = lambda r: _rep_write(r, set_fn, wptr_wind, wind_fps)
     if addr is not None:  # the lane's own array types (C-contiguous carrays from its table)
         pieces["inner loop (lane types)"] = lambda r: _t_inner(r, addr)
@@ -201,6 +186,8 @@ def profile(args_list, repeats, reps, addr=None):
     print(f"1. pieces on their own (hot caches), CPU, fastest of {repeats} x {reps}, per aircraft:")
     for name, t in rows:
         print(f"   {name:40s} {t * 1e9:8.1f} ns")
+    total = sum(t for name, t in rows if not name.startswith("read "))
+    print(f"   {'sum (a control step at every FDM step)':40s} {total * 1e9:8.1f} ns")
     return rows
 
 
