@@ -191,6 +191,36 @@ def profile(args_list, repeats, reps, addr=None):
     return rows
 
 
+def entry_calls(calls: int = 100000, repeats: int = 7) -> dict:
+    """Section 2: a call of a compiled function of two integers through Numba's dispatcher (the lane's entry)
+    against a ctypes call of a ``numba.cfunc`` C function of the same two integers (the lane's entry before
+    issue 15's performance pass), fastest of ``repeats`` x ``calls``, wall time per call."""
+    from numba import cfunc, types
+
+    @cfunc(types.int64(types.int64, types.int64))
+    def c_fn(addr, begin):
+        return addr + begin
+
+    @njit
+    def n_fn(addr, begin):
+        return addr + begin
+
+    out = {}
+    for name, fn in (("Numba dispatcher, two int64", n_fn), ("ctypes call of a C function", c_fn.ctypes)):
+        fn(1, 0)
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn(123456789, 0)
+            best = min(best, time.perf_counter() - t0)
+        out[name] = best / calls
+    print(f"2. the entry call, fastest of {repeats} x {calls}, per call:")
+    for name, t in out.items():
+        print(f"   {name:40s} {t * 1e9:8.1f} ns")
+    return out
+
+
 def main(argv=None) -> int:
     """Parse the options, run the co-simulation, profile from inside it."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -251,6 +281,7 @@ def main(argv=None) -> int:
     if lt:
         print(f"lane: {lt}")
     print(f"run status: {rec.status}")
+    entry_calls()
     return 0
 
 

@@ -8,8 +8,8 @@ recorder: about 35 µs at N = 10, most of it Python, against JSBSim's own
 ``path`` inner loop with direct property I/O and nobody needs the state
 between steps (no ``on_step`` hook), ``simulate`` hands the loop to
 :func:`run_lane` instead: the Python that is left per FDM step is the FDMs'
-``run()`` calls (as in a bare JSBSim loop) and one ctypes call of a C entry
-point (:func:`_entry_c`, below) into :func:`_tick`, which
+``run()`` calls (as in a bare JSBSim loop) and one call of the compiled entry
+point (``_entry``, below, generated from :data:`ARGS`) into :func:`_tick`, which
 
 1. reads every aircraft's state through the node pointers, carries the path
    frames, scans for faults (:func:`fwformation.backends.jsbsim.kernels.direct_after_run`);
@@ -229,7 +229,7 @@ def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, 
 # _tick's 85, as much as a tenth of the whole step at N = 10. The entry point below takes two integers, the
 # address of a table that describes every array once for the run (per argument its data address and shape,
 # packed: _OFFS) and a flag; its dispatcher checks two integers (~0.2 µs a call, against ~0.7 µs for a
-# ctypes call of a C function, measured by tools/cosim_profile.py).
+# ctypes call of a C function, both measured by tools/cosim_profile.py).
 #
 # ARGS is the one list of the arguments of _tick, in its order: (name, kind), the kind "s" an address (an
 # integer) or dtype letter and dimensions ("f2": float64, 2-D; "i" int64, "b" bool, "g" float32), "kt" the
