@@ -80,7 +80,8 @@ O = L._OFFS  # where each argument starts in the table
 def _t_inner(r, addr):
     t = L._table(addr)
     raw, cols, a_est, R_path, cmd_f = L._f2(t, O[6]), L._i1(t, O[7]), L._f2(t, O[10]), L._f3(t, O[11]), L._f2(t, O[19])
-    gains, lims, trims, integ, surf, fpar = L._f2(t, O[14]), L._f2(t, O[15]), L._f2(t, O[16]), L._f2(t, O[17]), L._f2(t, O[18]), L._f1(t, O[1])
+    gains, lims, trims, integ = L._f2(t, O[14]), L._f2(t, O[15]), L._f2(t, O[16]), L._f2(t, O[17])
+    surf, fpar = L._f2(t, O[18]), L._f1(t, O[1])
     for _ in range(r):
         K.inner_loop(raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, fpar[0], surf)
 
@@ -89,7 +90,8 @@ def _t_inner(r, addr):
 def _t_assemble(r, addr):
     t = L._table(addr)
     for _ in range(r):
-        L._assemble(L._i1(t, O[0]), L._f1(t, O[1]), L._i1(t, O[20]), L._f2(t, O[6]), L._i1(t, O[8]), L._f3(t, O[11]), L._f2(t, O[10]),
+        L._assemble(L._i1(t, O[0]), L._f1(t, O[1]), L._i1(t, O[20]), L._f2(t, O[6]), L._i1(t, O[8]), L._f3(t, O[11]),
+                    L._f2(t, O[10]),
                     L._f2(t, O[35]), L._f2(t, O[19]), L._f2(t, O[18]), L._f1(t, O[21]), L._f2(t, O[22]), L._f3(t, O[23]), L._f2(t, O[24]),
                     L._f2(t, O[25]), L._f2(t, O[26]), L._f3(t, O[42]), L._f2(t, O[43]), L._f2(t, O[44]), L._f2(t, O[57]), L._f2(t, O[_TMP44]))
 

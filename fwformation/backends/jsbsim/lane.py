@@ -511,7 +511,8 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         atm_par=be.atm_par, atm_lo=be.atm_lo, atm_hi=be.atm_hi,
         wptr_wind=getattr(be, "wptr_wind", np.zeros((m, 3), dtype=np.int64)), wind_fps=be.wind_fps,
         tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
-        kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path), tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)))
+        kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path),
+        tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)))
     tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
     addr = int(tab.ctypes.data)
     entry = _entry
