@@ -536,7 +536,8 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
             t2 = perf_counter()
             t_run += t1 - t0
             t_tick += t2 - t1
-            t0 = t2  # the clock read that ends this step's call starts the next step's run()
+            t0 = t2  # the clock read that ends this step's call starts the next step's run() (the few bytecodes of
+            # this loop between them, ~0.01 µs per aircraft-step at N = 10, are counted with run())
             if code == LANE_OK:  # the next FDM step of this control step
                 continue
             if code == LANE_REFILL:
