@@ -24,6 +24,8 @@ so no other module needs to know an ellipsoid.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fwformation.geometry.lie import check_matrices, check_vectors
@@ -31,6 +33,8 @@ from fwformation.geometry.lie import check_matrices, check_vectors
 __all__ = [
     "euler_to_R",
     "R_to_euler",
+    "euler_to_quat",
+    "quat_to_R",
     "WGS84_A_M",
     "WGS84_F",
     "geodetic_to_ecef",
@@ -77,6 +81,28 @@ def R_to_euler(R) -> np.ndarray:
     phi = np.where(gimbal, 0.0, phi)
     psi = np.where(gimbal, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), psi)
     return np.stack([phi, theta, psi], axis=-1)
+
+
+def euler_to_quat(phi: float, theta: float, psi: float) -> tuple:
+    """(w, x, y, z) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (body -> NED), as MAVLink wants it."""
+    cf, sf = math.cos(phi / 2), math.sin(phi / 2)
+    ct, st = math.cos(theta / 2), math.sin(theta / 2)
+    cp, sp = math.cos(psi / 2), math.sin(psi / 2)
+    return (cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp, cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
+
+
+def quat_to_R(q) -> np.ndarray:
+    """Body -> NED rotation of a MAVLink quaternion (w, x, y, z); normalised first."""
+    w, x, y, z = (float(v) for v in q)
+    s = math.sqrt(w * w + x * x + y * y + z * z)
+    if not s > 0:
+        raise ValueError("zero quaternion")
+    w, x, y, z = w / s, x / s, y / s, z / s
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 # ------------------------------------------------------------- geodesy (WGS-84)

@@ -1,5 +1,12 @@
 """MAVLink output: the formation's commands as setpoints for external autopilots, one vehicle per link.
 
+This module is the link itself (the connection, identity, heartbeats, setpoints, takeover) and the
+streamer over all links; what it uses lives apart and is re-exported here under the old names:
+the URL and system-id grammar in :mod:`fwformation.io.mavlink_urls`, the quaternion maths in
+:mod:`fwformation.geometry.frames` (``euler_to_quat``, ``quat_to_R``), the throttle loop in
+:mod:`fwformation.io.throttle` (its PI law :func:`fwformation.sim.pi.pi_step`) and the attitude
+shaping in :mod:`fwformation.io.attitude_targets`.
+
 Links
     One URL per vehicle, in agent order: ``udpin:HOST:PORT`` (listen; replies
     go to whoever sent to us), ``udpout:HOST:PORT`` (send to a peer), ``udp:``
@@ -95,14 +102,11 @@ only (:func:`_import_mavutil_v2`) and leaves the process environment as it found
 from __future__ import annotations
 
 import errno
-import ipaddress
 import logging
 import math
 import os
 import socket
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 
@@ -128,9 +132,13 @@ def _import_mavutil_v2():
 
 mavutil = _import_mavutil_v2()
 
-from fwformation.geometry.frames import R_to_euler  # noqa: E402
-from fwformation.constants import GRAVITY_MPS2
-from fwformation.errors import MavlinkError
+from fwformation.constants import GRAVITY_MPS2  # noqa: E402
+from fwformation.errors import MavlinkError  # noqa: E402
+# the parts this module was split into, under their old names here too (one import for a user of the link)
+from fwformation.geometry.frames import euler_to_quat, quat_to_R  # noqa: E402
+from fwformation.io.attitude_targets import AttitudeTargets  # noqa: E402
+from fwformation.io.mavlink_urls import LinkUrl, link_urls, parse_sysids, parse_url  # noqa: E402
+from fwformation.io.throttle import ThrottleLoop  # noqa: E402
 
 __all__ = [
     "COMPONENT_ID", "PROFILES", "FORMS", "MASK_PX4", "MASK_PX4_RATES", "MASK_ARDUPILOT", "MASK_ARDUPILOT_TECS", "form_mask",
@@ -164,8 +172,6 @@ PX4_MAIN_MODE_OFFBOARD = 6
 ARDUPLANE_MODE_GUIDED = 15
 GRAVITY = GRAVITY_MPS2
 
-_DEFAULT_BASE = {"px4": ("udpin", "127.0.0.1", 14540, 1), "ardupilot": ("udpin", "127.0.0.1", 14550, 10)}
-_SCHEMES = ("udpin", "udpout", "udp", "tcp")
 SPEED_MIN_INTERVAL_S = 0.5  # DO_CHANGE_SPEED at most 2 Hz
 SPEED_MIN_CHANGE_MPS = 0.2
 SPEED_REFRESH_S = 5.0
@@ -188,102 +194,6 @@ def form_mask(profile: str, form: str | None) -> tuple:
 def time_boot_ms(t_s: float) -> int:
     """Simulation time as MAVLink ``time_boot_ms``: ms, modulo 2^32."""
     return int(round(t_s * 1000.0)) % (1 << 32)
-
-
-# ------------------------------------------------------------------ URLs
-@dataclass(frozen=True)
-class LinkUrl:
-    scheme: str  # udpin | udpout | tcp
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.scheme}:{self.host}:{self.port}"
-
-    def with_port(self, port: int) -> "LinkUrl":
-        return LinkUrl(self.scheme, self.host, port)
-
-
-def parse_url(text: str) -> LinkUrl:
-    """``udpin:HOST:PORT`` and friends; MavlinkError naming what is wrong."""
-    parts = str(text).split(":")
-    if len(parts) != 3:
-        raise MavlinkError(f"{text!r}: not a link URL; expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
-    scheme, host, port_s = parts
-    if scheme in ("udpbcast", "mcast"):
-        raise MavlinkError(f"{text!r}: broadcast and multicast links are refused (use udpin/udpout to one address)")
-    if scheme not in _SCHEMES:
-        raise MavlinkError(f"{text!r}: unknown scheme {scheme!r} (use udpin, udpout or tcp)")
-    if scheme == "udp":
-        scheme = "udpin"
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise MavlinkError(f"{text!r}: port {port_s!r} is not a number") from None
-    if not 1 <= port <= 65535:
-        raise MavlinkError(f"{text!r}: port {port} is outside 1..65535")
-    if not host:
-        raise MavlinkError(f"{text!r}: no host")
-    try:
-        addr = ipaddress.ip_address(host)
-    except ValueError:
-        addr = None  # a host name: resolved when the link opens
-    if addr is not None and (addr == ipaddress.ip_address("255.255.255.255") or addr.is_multicast):
-        raise MavlinkError(f"{text!r}: {host} is a broadcast/multicast address; nothing is broadcast")
-    if addr is not None and scheme in ("udpout", "tcp") and addr.is_unspecified:
-        raise MavlinkError(f"{text!r}: cannot send to {host}; give the peer's address")
-    return LinkUrl(scheme, host, port)
-
-
-def link_urls(urls, n: int, profile: str, stride: int | None = None) -> list:
-    """The n vehicles' links: explicit URLs (one each), one URL plus a stride, or the profile's defaults."""
-    urls = list(urls or [])
-    parsed = [parse_url(u) for u in urls]  # a malformed URL is the first thing to say
-    if stride is not None and stride < 1:
-        raise MavlinkError(f"--mavlink-stride: must be >= 1, got {stride}")
-    if not urls:
-        scheme, host, base, k = _DEFAULT_BASE[profile]
-        k = stride or k
-        out = [LinkUrl(scheme, host, base + k * i) for i in range(n)]
-    elif len(urls) == 1 and (stride is not None or n == 1):
-        u = parsed[0]
-        out = [u.with_port(u.port + (stride or 0) * i) for i in range(n)]
-    else:
-        if stride is not None:
-            raise MavlinkError(f"--mavlink-stride: applies to a single --mavlink URL, got {len(urls)} URLs")
-        if len(urls) != n:
-            raise MavlinkError(f"--mavlink: {len(urls)} URL(s) for {n} vehicles; give one per agent (in agent order), "
-                               "or one URL and --mavlink-stride K")
-        out = parsed
-    if out and out[-1].port > 65535:
-        raise MavlinkError(f"--mavlink-stride: vehicle {n - 1} would get port {out[-1].port} > 65535")
-    seen = {}
-    for i, u in enumerate(out):
-        key = (u.scheme == "udpin", u.host, u.port)
-        if key in seen:
-            raise MavlinkError(f"--mavlink: vehicles {seen[key]} and {i} share the link {u}")
-        seen[key] = i
-    return out
-
-
-def parse_sysids(text, n: int):
-    """``--mavlink-sysid``: ``"2,3,4"`` (one per vehicle) or ``"2"`` (2, 3, 4, ...); None if not given."""
-    if text is None:
-        return None
-    try:
-        ids = [int(s) for s in str(text).split(",")]
-    except ValueError:
-        raise MavlinkError(f"--mavlink-sysid: {text!r} is not a number or a comma-separated list of numbers") from None
-    if len(ids) == 1:
-        ids = [ids[0] + i for i in range(n)]
-    if len(ids) != n:
-        raise MavlinkError(f"--mavlink-sysid: {len(ids)} ids for {n} vehicles")
-    for s in ids:
-        if not 1 <= s <= 255:
-            raise MavlinkError(f"--mavlink-sysid: system id {s} is outside 1..255")
-    if len(set(ids)) != len(ids):
-        raise MavlinkError(f"--mavlink-sysid: system ids repeat: {ids}")
-    return ids
 
 
 def _probe_free(url: LinkUrl) -> None:
@@ -318,144 +228,6 @@ def open_link(url: LinkUrl, sysid: int, component: int = COMPONENT_ID):
     conn.mav.robust_parsing = True
     return conn
 
-
-# ------------------------------------------------------------------ attitude helpers
-def euler_to_quat(phi: float, theta: float, psi: float) -> tuple:
-    """(w, x, y, z) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (body -> NED), as MAVLink wants it."""
-    cf, sf = math.cos(phi / 2), math.sin(phi / 2)
-    ct, st = math.cos(theta / 2), math.sin(theta / 2)
-    cp, sp = math.cos(psi / 2), math.sin(psi / 2)
-    return (cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp, cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
-
-
-def quat_to_R(q) -> np.ndarray:
-    """Body -> NED rotation of a MAVLink quaternion (w, x, y, z); normalised first."""
-    w, x, y, z = (float(v) for v in q)
-    s = math.sqrt(w * w + x * x + y * y + z * z)
-    if not s > 0:
-        raise ValueError("zero quaternion")
-    w, x, y, z = w / s, x / s, y / s, z / s
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def _trim_table(airframe_data: dict):
-    rows = sorted((float(r["airspeed_mps"]), float(r["throttle"])) for r in airframe_data.get("trims", []))
-    if not rows:
-        return np.array([20.0]), np.array([0.3])
-    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
-
-
-class ThrottleLoop:
-    """Airspeed to throttle: trim table feed-forward, PI, climb feed-forward.
-
-    ``thrust = trim(v_cmd) + thr_kp e + thr_ki int(e) + thr_climb_ff sin(gamma)``,
-    ``e = v_cmd - v`` (m/s), clipped to 0..1 with clamping anti-windup; the
-    trim throttle is interpolated in the straight-and-level trim table and the
-    gains are the airframe's (its YAML ``autopilot:``) -- for a SITL fleet,
-    a table and gains built from the autopilot's own parameters
-    (:func:`fwformation.backends.sitl.throttle_data`).
-    """
-
-    def __init__(self, airframe_data: dict):
-        gains = airframe_data.get("autopilot", {})
-        self.kp = float(gains.get("thr_kp", 0.4))
-        self.ki = float(gains.get("thr_ki", 0.15))
-        self.kff = float(gains.get("thr_climb_ff", 1.5))
-        self.v_tab, self.thr_tab = _trim_table(airframe_data)
-        self.i = 0.0
-
-    def update(self, v_cmd: float, v: float, climb_sin: float, dt: float) -> float:
-        """One step: the throttle 0..1 for commanded and measured speed (m/s), sin(climb angle), dt (s)."""
-        e = v_cmd - v
-        ff = float(np.interp(v_cmd, self.v_tab, self.thr_tab)) + self.kff * climb_sin
-        u_free = ff + self.kp * e + self.ki * self.i
-        u = min(max(u_free, 0.0), 1.0)
-        if not ((u_free > 1.0 and e > 0) or (u_free < 0.0 and e < 0)):
-            self.i += e * dt
-        return u
-
-
-class AttitudeTargets:
-    """Roll and pitch targets from the commanded rates (see the module docstring).
-
-    Parameters
-    ----------
-    max_bank_rad : float
-        Bank limit of the targets, rad.
-    pitch_limits_rad : (float, float)
-        Pitch target range (min, max), rad: the autopilot's own limits.
-    """
-
-    PITCH_LEASH_RAD = 0.35
-    MAX_PITCH_RAD = math.radians(25.0)
-    TURN_KI = 0.5  # 1/s: integral of the turn-rate error added to the commanded heading rate
-    TURN_I_MAX = 0.15  # rad/s: bound of that correction
-    TURN_TAU_S = 0.5  # s: low-pass of the measured turn rate
-
-    def __init__(self, max_bank_rad: float = math.radians(35.0), pitch_limits_rad=None):
-        self.max_bank = float(max_bank_rad)
-        lo, hi = pitch_limits_rad if pitch_limits_rad is not None else (-self.MAX_PITCH_RAD, self.MAX_PITCH_RAD)
-        self.pitch_min, self.pitch_max = float(lo), float(hi)
-        self.theta_t = None
-        self.course_prev = None
-        self.turn_rate = None  # measured heading rate of the frame's x axis, filtered
-        self.turn_i = 0.0
-
-    def update(self, omega, R_frame, speed: float, dt: float, alpha: float = 0.0, heading=None):
-        """One step of the targets.
-
-        Parameters
-        ----------
-        omega : array, shape (3,)
-            Commanded angular rates of the controlled (flight-path) frame, rad/s.
-        R_frame : array, shape (3, 3)
-            The controlled frame, body -> NED.
-        speed : float
-            Airspeed, m/s (for the coordinated-turn bank).
-        dt : float
-            Time since the last update, s.
-        alpha : float
-            Measured angle of attack (body pitch minus flight-path angle), rad.
-        heading : float, optional
-            The yaw to put in ``q`` (rad); default the frame's own yaw.
-
-        Returns
-        -------
-        (q, roll, pitch, yaw)
-            The quaternion (w, x, y, z) to send and its Euler angles, rad.
-        """
-        phi, theta, psi = R_to_euler(np.asarray(R_frame, dtype=float))
-        p, q, r = (float(w) for w in omega[:3])
-        theta_dot = q * math.cos(phi) - r * math.sin(phi)
-        psi_dot = (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 0.2)
-        if self.theta_t is None:
-            self.theta_t = float(theta)
-        self.theta_t += theta_dot * dt
-        self.theta_t = min(max(self.theta_t, theta - self.PITCH_LEASH_RAD), theta + self.PITCH_LEASH_RAD)
-        self.theta_t = min(max(self.theta_t, self.pitch_min), self.pitch_max)
-        # the turn rate the bank gives is the airframe's and its autopilot's (ArduPlane SITL's plane turns at about
-        # 0.7 g tan(phi) / V): close the loop on the measured course rate of the frame's x axis
-        R = np.asarray(R_frame, dtype=float)
-        course = math.atan2(R[1, 0], R[0, 0])
-        if self.course_prev is not None and dt > 0:
-            rate = ((course - self.course_prev + math.pi) % (2 * math.pi) - math.pi) / dt
-            if self.turn_rate is None:
-                self.turn_rate = rate
-            self.turn_rate += min(dt / self.TURN_TAU_S, 1.0) * (rate - self.turn_rate)
-        self.course_prev = course
-        want = psi_dot + self.turn_i
-        bank_free = math.atan(max(speed, 0.0) * want / GRAVITY)
-        bank = min(max(bank_free, -self.max_bank), self.max_bank)
-        e_turn = 0.0 if self.turn_rate is None else psi_dot - self.turn_rate
-        if dt > 0 and not (bank != bank_free and e_turn * bank_free > 0):  # no wind-up against the bank limit
-            self.turn_i = min(max(self.turn_i + self.TURN_KI * e_turn * dt, -self.TURN_I_MAX), self.TURN_I_MAX)
-        pitch = min(max(self.theta_t + alpha, self.pitch_min), self.pitch_max)
-        yaw = float(psi if heading is None else heading)
-        return euler_to_quat(bank, pitch, yaw), bank, pitch, yaw
 
 
 # ------------------------------------------------------------------ one vehicle's link

@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fwformation.geometry.lie import cross3
+from fwformation.sim.pi import pi_step_batch
 
 __all__ = ["GRAVITY_MPS2", "Measurement", "SurfaceCommand", "PathAutopilot", "RateAutopilot", "make_autopilot", "PATH_FRAME_LOOPS"]
 
@@ -98,15 +99,6 @@ def _gain_arrays(gains: list, names) -> dict:
             for n in names}
 
 
-def _pi(err, integ, kp, ki, dt, lo, hi, ff=0.0):
-    """One PI step with clamping anti-windup; returns (output, new integrator)."""
-    u_free = ff + kp * err + ki * integ
-    u = np.clip(u_free, lo, hi)
-    grow = ((u_free > hi) & (err > 0)) | ((u_free < lo) & (err < 0))
-    integ = np.where(grow, integ, integ + err * dt)
-    return u, integ
-
-
 class _Base:
     """Shared: limits from the trims, throttle PI."""
 
@@ -130,7 +122,7 @@ class _Base:
         ff = self.trim["throttle"] + g["thr_climb_ff"] * climb_sin
         if v_dot is not None and "thr_kd" in g:
             ff = ff - g["thr_kd"] * v_dot
-        u, self.i_thr = _pi(v_err, self.i_thr, g["thr_kp"], g["thr_ki"], self.dt, 0.0, 1.0, ff)
+        u, self.i_thr = pi_step_batch(v_err, self.i_thr, g["thr_kp"], g["thr_ki"], self.dt, 0.0, 1.0, ff)
         return u
 
 
@@ -200,13 +192,13 @@ class PathAutopilot(_Base):
         q_ref = np.sum(w_path_world * meas.R_body[..., 1], axis=-1)
         r_ref = np.sum(w_path_world * meas.R_body[..., 2], axis=-1)
         p_err = p_cmd + p_ff - meas.pqr[:, 0]
-        ail, self.i_p = _pi(p_err, self.i_p, g["p_kp"], g["p_ki"], dt, self.ail_lo, self.ail_hi)
+        ail, self.i_p = pi_step_batch(p_err, self.i_p, g["p_kp"], g["p_ki"], dt, self.ail_lo, self.ail_hi)
         n_cmd = np.clip(np.sum(f_n * lift, axis=-1) / GRAVITY_MPS2, 0.0, self.max_n)
         # alpha protection: no more pull above the operating alpha limit
         n_cmd = np.where(meas.alpha > self.alpha_max, np.minimum(n_cmd, meas.nz), n_cmd)
         n_err = n_cmd - meas.nz
         # + elevator is nose down: the PI output is negated
-        ele_pi, self.i_n = _pi(-n_err, self.i_n, g["n_kp"], g["n_ki"], dt, self.ele_lo, self.ele_hi,
+        ele_pi, self.i_n = pi_step_batch(-n_err, self.i_n, g["n_kp"], g["n_ki"], dt, self.ele_lo, self.ele_hi,
                                ff=g["q_kd"] * (meas.pqr[:, 1] - q_ref))
         # + rudder is nose left: sideslip to the right (beta > 0) needs nose right
         rud = np.clip(-g["beta_kp"] * meas.beta + g["r_kd"] * (meas.pqr[:, 2] - r_ref), self.rud_lo, self.rud_hi)
@@ -230,10 +222,10 @@ class RateAutopilot(_Base):
         g = self.g
         dt = self.dt
         e = omega_cmd - meas.pqr
-        ail, self.i[:, 0] = _pi(e[:, 0], self.i[:, 0], g["rate_p_kp"], g["rate_p_ki"], dt, self.ail_lo, self.ail_hi)
+        ail, self.i[:, 0] = pi_step_batch(e[:, 0], self.i[:, 0], g["rate_p_kp"], g["rate_p_ki"], dt, self.ail_lo, self.ail_hi)
         # + elevator gives q < 0 and + rudder gives r < 0: negate those errors
-        ele, self.i[:, 1] = _pi(-e[:, 1], self.i[:, 1], g["rate_q_kp"], g["rate_q_ki"], dt, self.ele_lo, self.ele_hi)
-        rud, self.i[:, 2] = _pi(-e[:, 2], self.i[:, 2], g["rate_r_kp"], g["rate_r_ki"], dt, self.rud_lo, self.rud_hi)
+        ele, self.i[:, 1] = pi_step_batch(-e[:, 1], self.i[:, 1], g["rate_q_kp"], g["rate_q_ki"], dt, self.ele_lo, self.ele_hi)
+        rud, self.i[:, 2] = pi_step_batch(-e[:, 2], self.i[:, 2], g["rate_r_kp"], g["rate_r_ki"], dt, self.rud_lo, self.rud_hi)
         climb_sin = -(meas.v_ned[:, 2] / np.maximum(np.linalg.norm(meas.v_ned, axis=-1), 1.0))
         thr = self._throttle(v_cmd - meas.airspeed, climb_sin, g)
         return SurfaceCommand(ail, ele, rud, thr), {}

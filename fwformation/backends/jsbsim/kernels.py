@@ -31,6 +31,7 @@ from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cac
 from fwformation.backends.jsbsim.autopilot import GRAVITY_MPS2
 from fwformation.backends.jsbsim.direct_io import read_nodes, write_nodes
 from fwformation.backends.jsbsim.energy import energy_autopilot
+from fwformation.sim.pi import pi_step
 
 __all__ = ["path_autopilot", "inner_loop", "LOOP_PATH", "LOOP_ENERGY", "path_frame_update", "pack_gains", "assemble_state", "fault_scan",
            "direct_autopilot_write", "direct_after_run"]
@@ -56,16 +57,6 @@ def pack_gains(autopilot) -> tuple:
 @njit(cache=True)
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
-
-
-@njit(cache=True)
-def _pi(err, integ, kp, ki, dt, lo, hi, ff):
-    u_free = ff + kp * err + ki * integ
-    u = _clip(u_free, lo, hi)
-    grow = (u_free > hi and err > 0) or (u_free < lo and err < 0)
-    if not grow:
-        integ = integ + err * dt
-    return u, integ
 
 
 @njit(cache=True)
@@ -130,16 +121,16 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
         r_ref = w0 * bz0 + w1 * bz1 + w2 * bz2
         p, q, r = raw[j, c_pqr], raw[j, c_pqr + 1], raw[j, c_pqr + 2]
         p_err = p_cmd + p_ff - p
-        ail, integ[j, 0] = _pi(p_err, integ[j, 0], p_kp, p_ki, dt, -1.0 - trims[j, 0], 1.0 - trims[j, 0], 0.0)
+        ail, integ[j, 0] = pi_step(p_err, integ[j, 0], p_kp, p_ki, dt, -1.0 - trims[j, 0], 1.0 - trims[j, 0], 0.0)
         n_cmd = _clip((fn0 * l0 + fn1 * l1 + fn2 * l2) / g0, 0.0, lims[j, 1])
         nz = raw[j, c_nz]
         if raw[j, c_alpha] > lims[j, 2]:
             n_cmd = min(n_cmd, nz)
         n_err = n_cmd - nz
-        ele, integ[j, 1] = _pi(-n_err, integ[j, 1], n_kp, n_ki, dt, -1.0 - trims[j, 1], 1.0 - trims[j, 1], q_kd * (q - q_ref))
+        ele, integ[j, 1] = pi_step(-n_err, integ[j, 1], n_kp, n_ki, dt, -1.0 - trims[j, 1], 1.0 - trims[j, 1], q_kd * (q - q_ref))
         rud = _clip(-beta_kp * raw[j, c_beta] + r_kd * (r - r_ref), -1.0 - trims[j, 2], 1.0 - trims[j, 2])
         ff = trims[j, 3] + thr_climb_ff * (-x2) - thr_kd * ad  # ad: the along-path acceleration
-        thr, integ[j, 2] = _pi(cmd[j, 3] - V, integ[j, 2], thr_kp, thr_ki, dt, 0.0, 1.0, ff)
+        thr, integ[j, 2] = pi_step(cmd[j, 3] - V, integ[j, 2], thr_kp, thr_ki, dt, 0.0, 1.0, ff)
         surf[j, 0], surf[j, 1], surf[j, 2], surf[j, 3] = ail, ele, rud, thr
 
 
