@@ -23,9 +23,10 @@ from fwformation.sim import knowledge
 def test_every_kernel_module_caches_through_the_kernel_set_locator():
     assert _kernel_cache.INSTALLED
     from fwformation.backends.jsbsim import energy
+    from fwformation.sim import pi
 
     for fn in (fastctrl._step, fastap.path_autopilot, jsbsim_direct.read_nodes, fastlane._tick, knowledge.know_before,
-               energy.energy_step):
+               energy.energy_step, pi.pi_step):
         loc = fn._cache._impl._locator
         assert getattr(type(loc), "_fwformation_kernels", False), fn
         own, kernels = loc.get_source_stamp()
@@ -34,7 +35,8 @@ def test_every_kernel_module_caches_through_the_kernel_set_locator():
     assert {Path(p).relative_to(root).as_posix() for p in _kernel_cache.KERNEL_FILES} == {
         "geometry/kernels.py", "geometry/lie.py", "formation/kernels.py", "backends/jsbsim/kernels.py",
         "backends/jsbsim/direct_io.py", "backends/jsbsim/lane.py", "backends/atmosphere.py",  # the lane calls the wind sampler
-        "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py"}
+        "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py",
+        "sim/pi.py"}  # the inner loops' PI law
 
 
 def test_the_stamp_changes_when_any_kernel_file_changes(tmp_path, monkeypatch):
