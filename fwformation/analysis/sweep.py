@@ -272,6 +272,7 @@ class SweepPlan:
     runs: list = field(default_factory=list)
 
     def describe(self) -> str:
+        """The plan in words, e.g. ``"3 values of control.kp x 2 seeds"``."""
         parts = [f"{len(s.values)} value{'s' if len(s.values) != 1 else ''} of {s.key}" for s in self.sets]
         parts.append(f"{len(self.seeds)} seed{'s' if len(self.seeds) != 1 else ''}")
         return " x ".join(parts)
@@ -457,10 +458,12 @@ def _lost_result(task: dict, exc: BaseException) -> dict:
 
 
 def run_path(out: Path, h: str) -> Path:
+    """Where the run with hash ``h`` keeps its result: ``OUT/runs/H.json``."""
     return Path(out) / "runs" / f"{h}.json"
 
 
 def acmi_path(out: Path, h: str) -> Path:
+    """Where the run with hash ``h`` keeps its Tacview recording: ``OUT/acmi/H.acmi``."""
     return Path(out) / "acmi" / f"{h}.acmi"
 
 
@@ -862,4 +865,5 @@ def _save(fig, path: Path, plt) -> str:
 
 
 def quantile_text(x) -> str:
+    """A quantile for the summary table: three significant digits, ``-`` for None, NaN or inf."""
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.3g}"

@@ -307,6 +307,26 @@ class MavlinkBackend:
 
     # ------------------------------------------------------------ the Backend interface
     def start(self, scn, g0) -> BackendState:
+        """Connect to the vehicles (launching and taking over a SITL fleet if one is given) and wait until they fly.
+
+        Parameters
+        ----------
+        scn : Scenario
+            The validated scenario.
+        g0 : array, shape (N, 4, 4)
+            The scenario's initial configurations (the vehicles' own positions are used; these anchor the frame).
+
+        Returns
+        -------
+        BackendState
+            The vehicles' flight-path frames and positions from their telemetry, rotated and shifted so the root
+            starts on the scenario's root configuration (the anchor; NED, m), no twists.
+
+        Raises
+        ------
+        SimulationFault
+            When a link cannot connect, no telemetry arrives within the timeout, or a vehicle is not flying.
+        """
         if self.fleet is not None:
             self.fleet.launch(self.links)
             self.fleet.take_over()
@@ -356,6 +376,23 @@ class MavlinkBackend:
         return self._state()
 
     def step(self, commands) -> BackendState:
+        """Send the step's setpoints, advance the clock one ``dt`` and read the vehicles' telemetry.
+
+        Parameters
+        ----------
+        commands : array, shape (N, 6)
+            Commanded rates of the flight-path frame (rad/s) and speed (m/s, column 3) per agent.
+
+        Returns
+        -------
+        BackendState
+            The vehicles' latest configurations (NED, m) and extra columns.
+
+        Raises
+        ------
+        SimulationFault
+            When a vehicle's telemetry is lost for longer than the timeout.
+        """
         commands = np.asarray(commands, dtype=float)
         t = self.k * self.dt
         p, v, R_body, air, _ = self._last

@@ -622,9 +622,11 @@ class SitlFleet:
         self._say(f"stopped every instance ({codes})")
 
     def pids(self) -> list:
+        """Process ids of the SITL instances that are running (list of int)."""
         return [i.proc.pid for i in self.instances if i.proc is not None]
 
     def summary(self) -> dict:
+        """The fleet for ``summary.json``: autopilot, binary, speed-up, defaults file and, per instance, agent, system id, pid, work directory, link URL, exit code and home (deg, m)."""
         return {
             "autopilot": self.autopilot, "binary": str(self.binary), "speedup": self.speedup,
             "defaults": None if self.defaults is None else str(self.defaults),

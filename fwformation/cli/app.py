@@ -196,6 +196,7 @@ def _load(arg: str, duration=None, seed=None, max_mb: float = 10.0):
 
 
 def cmd_check(args) -> int:
+    """``fwformation check``: print the feasibility report of a scenario (text or ``--json``); returns the exit code (0 feasible, 1 infeasible, 2 invalid input)."""
     import json
 
     from fwformation.formation.ideal import check_scenario
@@ -321,6 +322,7 @@ def _acmi_options(args):
 
 
 def cmd_sweep(args) -> int:
+    """``fwformation sweep``: plan, run (on Dask) and summarise a parameter sweep; returns 0 (a faulted run is a row of the summary), raises CliError on invalid arguments (exit 2)."""
     import time
     from pathlib import Path
 

@@ -103,6 +103,7 @@ MAX_GAMMA_RAD = math.radians(15.0)
 
 
 def add_parser(sub) -> None:
+    """Add the ``vehicle`` sub-command and its options to the CLI's sub-parsers ``sub`` (an ``argparse`` sub-parsers action)."""
     v = sub.add_parser(
         "vehicle",
         help="serve one JSBSim aircraft as a MAVLink vehicle on a link (a stand-in for a SITL autopilot)",
@@ -239,16 +240,19 @@ class MavlinkVehicle:
             self.raw[c] = nd.get_double_value()
 
     def v_ned(self):
+        """The aircraft's velocity in NED, m/s, shape (3,)."""
         from fwformation.backends.jsbsim.airframe import FT
 
         return self.raw[_VN:_VN + 3] * FT
 
     def R_body(self):
+        """The body (FRD) -> NED rotation of the aircraft's Euler angles, shape (3, 3)."""
         from fwformation.geometry.frames import euler_to_R
 
         return euler_to_R(self.raw[_PHI], self.raw[_PHI + 1], self.raw[_PHI + 2])
 
     def position(self):
+        """The aircraft's position in NED about the vehicle's origin, m, shape (3,)."""
         from fwformation.backends.jsbsim.airframe import FT
         from fwformation.geometry.frames import ecef_to_ned, geodetic_to_ecef
 
@@ -256,6 +260,12 @@ class MavlinkVehicle:
 
     # ------------------------------------------------------------ link
     def handle(self, msg, now_t):
+        """Act on one received message at vehicle time ``now_t`` (s).
+
+        SET_ATTITUDE_TARGET goes to the profile's emulation (counted, or counted as ignored);
+        COMMAND_LONG/INT (DO_CHANGE_SPEED, DO_SET_MODE, ARM_DISARM) is acted on and acknowledged, any
+        other command answered MAV_RESULT_UNSUPPORTED. Messages for another system id are dropped.
+        """
         mtype = msg.get_type()
         if mtype == "SET_ATTITUDE_TARGET":
             if msg.target_system not in (0, self.sysid):
@@ -281,6 +291,7 @@ class MavlinkVehicle:
             self.conn.mav.command_ack_send(msg.command, result)
 
     def poll(self):
+        """Drain the link (non-blocking) and :meth:`handle` every message; a refused port or a corrupt packet ends the drain."""
         while True:
             try:
                 msg = self.conn.recv_match(blocking=False)
@@ -292,6 +303,7 @@ class MavlinkVehicle:
                 self.handle(msg, self.t)
 
     def emit(self):
+        """Send the telemetry of this step: HEARTBEAT (1 Hz), ATTITUDE_QUATERNION, LOCAL_POSITION_NED (m, m/s), GLOBAL_POSITION_INT (deg 1e7, mm) and VFR_HUD, at the vehicle's telemetry rates, stamped with its clock."""
         np = self.np
         from fwformation.backends.jsbsim.airframe import FT
         from fwformation.io.mavlink import euler_to_quat, time_boot_ms
@@ -365,6 +377,7 @@ class MavlinkVehicle:
         return self.R_path.T @ w_world, self.v_cmd, tg.throttle, tg.rudder, "path"
 
     def step(self):
+        """One control step of the aircraft: the inner loop (``path``, or ``rate`` for a body-rate setpoint) onto the latest setpoint, then the FDM steps of one control period; advances the vehicle's clock."""
         np = self.np
         from fwformation.backends.jsbsim.autopilot import Measurement
         from fwformation.backends.jsbsim.backend import carry_path_frame
@@ -443,6 +456,7 @@ def _start_point(args):
 
 
 def cmd_vehicle(args) -> int:
+    """``fwformation vehicle``: serve one JSBSim aircraft on a MAVLink link until SIGTERM/SIGINT or ``--duration``; returns the exit code (0 ok, 2 invalid input, 3 the aircraft faulted, 130/143 on a signal)."""
     from fwformation.backends.jsbsim.airframe import AirframeError, find_airframe
     from fwformation.constants import ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG
     from fwformation.io.mavlink import MavlinkError, open_link, parse_url

@@ -120,6 +120,7 @@ class BoundedLoader(_Base):
     """The safe loader with the module's limits, line numbers, duplicate-key errors and merge keys."""
 
     def get_single_data(self):
+        """The document's data after :func:`check_graph` has bounded its aliases and depth; None for an empty document. Raises what ``check_graph`` raises."""
         node = self.get_single_node()
         if node is None:
             return None

@@ -26,6 +26,25 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class ControlOutput:
+    """One controller step for N agents.
+
+    Attributes
+    ----------
+    cmd : array, shape (N, 6)
+        Saturated commands, body twists ordered (omega rad/s, v m/s), FRD.
+    raw : array, shape (N, 6)
+        The commands before saturation.
+    active : array of bool, shape (N,)
+        Whether the saturation was active.
+    pos_err_m : array, shape (N,)
+        Position error to the agent's slot, m.
+    att_err_rad : array, shape (N,)
+        Attitude error to the slot, rad.
+    R_bar : array, shape (N, 3, 3)
+        The slots' rotations (Theorem 1), body -> NED.
+    src : array, shape (N, 6), optional
+        The twist each agent reports to its children; None: its command.
+    """
     cmd: np.ndarray  # (N, 6) saturated commands (omega, v)
     raw: np.ndarray  # (N, 6) before saturation
     active: np.ndarray  # (N,) saturation active

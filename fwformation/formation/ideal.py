@@ -238,17 +238,30 @@ class AgentCheck:
 
     @property
     def feasible(self) -> bool:
+        """True when the check found no problem for this agent."""
         return not self.problems
 
 
 @dataclass
 class CheckReport:
+    """What ``fwformation check`` reports for a scenario.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's name.
+    agents : list of AgentCheck
+        One per agent, in DAG order.
+    rti : bool
+        The reference twist is constant: every slot is RTI.
+    """
     scenario: str
     agents: list
     rti: bool  # the reference twist is constant: every slot is RTI
 
     @property
     def feasible(self) -> bool:
+        """True when every agent is feasible."""
         return all(a.feasible for a in self.agents)
 
     def first_problem(self) -> str | None:

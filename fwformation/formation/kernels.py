@@ -323,6 +323,7 @@ class FastFormationController:
         self.reset()
 
     def reset(self):
+        """Forget the previous step (the slots' last rotations and rates) so the next :meth:`step` starts a run afresh."""
         self._R_prev = np.zeros((self.n, 3, 3))
         self._zero_rates = np.zeros((self.n, 12))
         self._cfg = np.array([self.root, self.exact, self.prti, self.paper_form, False, False], dtype=np.int64)

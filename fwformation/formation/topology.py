@@ -76,6 +76,7 @@ class Dag:
 
     @property
     def n(self) -> int:
+        """The number of agents."""
         return len(self.ids)
 
     def groups(self) -> list:

@@ -52,6 +52,7 @@ def coef_bc(t):
 
 @njit(cache=True, error_model="numpy")
 def coef_abc(t):
+    """The SO(3) exp coefficients ``(sin t / t, (1 - cos t) / t^2, (t - sin t) / t^3)`` of an angle t >= 0 (rad); Taylor series below ``SER``."""
     if t < SER:
         b, c = coef_bc(t)
         return coef_a(t), b, c
@@ -71,6 +72,7 @@ def coef_d(t):
 
 @njit(cache=True, error_model="numpy")
 def coef_q(t):
+    """The coefficients of the SE(3) exp's left-Jacobian term Q(omega, v) for an angle t >= 0 (rad); Taylor series below ``SER``."""
     if t < SER:
         t2 = t * t
         c1 = 1 / 6 + t2 * (-1 / 120 + t2 * (1 / 5040 + t2 * (-1 / 362880 + t2 * (1 / 39916800))))
@@ -96,31 +98,37 @@ Z3 = (0.0, 0.0, 0.0)
 
 @njit(cache=True, error_model="numpy")
 def cross(a, b):
+    """The cross product ``a x b`` of two 3-vectors (tuples or arrays), as a tuple."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 @njit(cache=True, error_model="numpy")
 def dot(a, b):
+    """The dot product of two 3-vectors."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @njit(cache=True, error_model="numpy")
 def norm(a):
+    """The Euclidean norm of a 3-vector."""
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 @njit(cache=True, error_model="numpy")
 def add(a, b):
+    """``a + b`` of two 3-vectors, as a tuple."""
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
 @njit(cache=True, error_model="numpy")
 def sub(a, b):
+    """``a - b`` of two 3-vectors, as a tuple."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 @njit(cache=True, error_model="numpy")
 def scale(s, a):
+    """``s a``: a 3-vector times a scalar, as a tuple."""
     return (s * a[0], s * a[1], s * a[2])
 
 
@@ -178,6 +186,7 @@ def rot(g, k):
 
 @njit(cache=True, error_model="numpy")
 def pos(g, k):
+    """The position (m, NED) of configuration k of a stack ``g`` (M, 4, 4), as a tuple."""
     return (g[k, 0, 3], g[k, 1, 3], g[k, 2, 3])
 
 
@@ -240,6 +249,7 @@ def q_apply(w, v, y):
 
 @njit(cache=True, error_model="numpy")
 def so3_log(R):
+    """The rotation vector (rad, tuple of 3) of R given as 9 row-major entries; the branch near pi recovers the axis from the symmetric part. Raises nothing (NaN in, NaN out)."""
     ax = (0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1]))
     s = norm(ax)
     cth = 0.5 * (R[0] + R[4] + R[8] - 1.0)
@@ -307,6 +317,7 @@ def euler_cs(cf, sf, ct, st, cp, sp):
 
 @njit(cache=True, error_model="numpy")
 def euler_R(phi, th, psi):
+    """``Rz(psi) Ry(th) Rx(phi)`` (body -> NED, rad in) as 9 row-major entries."""
     return euler_cs(math.cos(phi), math.sin(phi), math.cos(th), math.sin(th), math.cos(psi), math.sin(psi))
 
 

@@ -193,6 +193,7 @@ class AcmiSink:
             raise
 
     def open(self, meta) -> None:
+        """Write the ACMI header (file type, reference time, origin as deg/m, title) and the objects' declarations for the run ``meta``."""
         lat0, lon0, alt0 = self.origin
         title = self.title
         self.meta = meta
@@ -246,6 +247,13 @@ class AcmiSink:
         return lines
 
     def write(self, chunk, row0: int) -> None:
+        """Append the frames of ``chunk`` (steps ``row0`` on) kept by the sink's stride.
+
+        Raises
+        ------
+        OutputError
+            When the file cannot be written (the file keeps its complete lines).
+        """
         m = len(chunk.t)
         if m == 0 or self.failed:
             return
@@ -257,6 +265,7 @@ class AcmiSink:
             self._emit(self._frames(chunk.t[idx], np.asarray(chunk.g)[idx]))
 
     def close(self, end) -> None:
+        """Write the last step if the stride skipped it and, for a run that did not end ok, an event naming why (``end``: a :class:`~fwformation.sim.recorder.RunEnd`); then commit the file. Raises OutputError on a write failure."""
         try:
             lines = []
             if self.pending is not None:

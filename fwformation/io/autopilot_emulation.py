@@ -204,6 +204,7 @@ class Px4Offboard:
         self.ignored = 0
 
     def set_attitude_target(self, msg, t: float) -> bool:
+        """Take one SET_ATTITUDE_TARGET received at time t (s) as PX4 would; False (counted in ``ignored``) unless in OFFBOARD."""
         if self.mode != PX4_OFFBOARD:
             self.ignored += 1
             return False
@@ -221,12 +222,15 @@ class Px4Offboard:
         return True
 
     def set_mode(self, mode: int) -> None:
+        """Set PX4's main mode (an int; :data:`PX4_OFFBOARD` is offboard)."""
         self.mode = int(mode)
 
     def command(self, command: int, params, t: float) -> int:
+        """A COMMAND_LONG at time t (s): PX4 accepts no speed command in offboard attitude/rate control, so always ``MAV_RESULT_FAILED``."""
         return MAV_RESULT_FAILED  # no speed commands in offboard attitude/rate control
 
     def targets(self, t: float, airspeed: float | None = None) -> Targets:
+        """The targets PX4 flies at time t (s): the last setpoint while in OFFBOARD and younger than ``COM_OF_LOSS_T``, else none."""
         if self.mode != PX4_OFFBOARD or self.last is None or t - self.last[1] > self.p["COM_OF_LOSS_T"]:
             return Targets()
         return self.last[0]

@@ -66,6 +66,7 @@ class RunEstimate:
     parts: list = field(default_factory=list)  # (what, bytes) of the files
 
     def describe(self) -> str:
+        """The estimate in words, one ``WHAT SIZE`` per output, joined by ``; ``."""
         return "; ".join(f"{what} {format_size(b)}" for what, b in self.parts)
 
 

@@ -301,6 +301,7 @@ class VehicleLink:
 
     # identity
     def set_sysid(self, sysid: int) -> None:
+        """Speak as (and target) system id ``sysid`` (1..255) from now on."""
         self.sysid = sysid
         self.conn.mav.srcSystem = sysid
 
@@ -380,6 +381,7 @@ class VehicleLink:
 
     # sending
     def heartbeat(self) -> None:
+        """Send one HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE."""
         self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
 
     def send_rates(self, t: float, omega, thrust: float) -> None:
@@ -395,6 +397,7 @@ class VehicleLink:
             [float(c) for c in q], 0.0, 0.0, 0.0, float(thrust))
 
     def command(self, cmd: int, *params) -> None:
+        """Send COMMAND_LONG ``cmd`` to the vehicle's autopilot with up to 7 params (the rest 0)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         self.conn.mav.command_long_send(self.sysid, self.target_component, cmd, 0, *p)
 
@@ -461,6 +464,7 @@ class VehicleLink:
         sign_link(self.conn, self.signing_key, self.index, timestamp=ts + 1)
 
     def close(self) -> None:
+        """Close the connection (an OSError on closing is ignored)."""
         try:
             self.conn.close()
         except OSError:  # pragma: no cover
@@ -520,6 +524,7 @@ class Streamer:
             self.wall0 = now - t
 
     def poll(self) -> None:
+        """Drain every link and warn (once, until it is back) when an autopilot's HEARTBEAT has not been heard for ``PEER_LOST_S``."""
         now = time.monotonic()
         for ln in self.links:
             ln.poll(now)
@@ -610,6 +615,7 @@ class Streamer:
         write_text_atomic(path, "\n".join(lines) + "\n")
 
     def close(self) -> None:
+        """Close every link."""
         for ln in self.links:
             ln.close()
 

@@ -22,6 +22,16 @@ SCHEMES = ("udpin", "udpout", "udp", "tcp")
 
 @dataclass(frozen=True)
 class LinkUrl:
+    """A parsed link URL (:func:`parse_url`); ``str()`` gives ``SCHEME:HOST:PORT`` back.
+
+    Attributes
+    ----------
+    scheme : {"udpin", "udpout", "tcp"}
+    host : str
+        An address or a host name (resolved when the link opens).
+    port : int
+        1..65535.
+    """
     scheme: str  # udpin | udpout | tcp
     host: str
     port: int
@@ -30,6 +40,7 @@ class LinkUrl:
         return f"{self.scheme}:{self.host}:{self.port}"
 
     def with_port(self, port: int) -> "LinkUrl":
+        """The same link on another port."""
         return LinkUrl(self.scheme, self.host, port)
 
 

@@ -98,6 +98,7 @@ class CsvSink(Sink):
         self.rows = 0
 
     def open(self, meta: RunMeta) -> None:
+        """Create the CSV (a temporary name until :meth:`close`) and write its header for the run ``meta``. Raises OutputError if it cannot."""
         self.meta = meta
         self.ids = [csv_text(a) for a in meta.ids]
         self.file = AppendFile(self.path)
@@ -105,6 +106,7 @@ class CsvSink(Sink):
         self.file.append(header.encode("utf-8"))
 
     def write(self, chunk, row0: int) -> None:
+        """Append the rows of ``chunk`` (steps ``row0`` on). Raises OutputError (OutputFull keeps the complete rows) when the disk refuses."""
         if len(chunk.t) == 0:
             return
         log.debug("%s: writing steps %d..%d", self.path.name, row0, row0 + len(chunk.t) - 1)
@@ -126,6 +128,7 @@ class CsvSink(Sink):
         self.rows += len(chunk.t)
 
     def close(self, end) -> None:
+        """Commit the file under its final name, whatever ``end`` says (the rows recorded so far stay)."""
         if self.file is not None:
             self.file.commit()
 
@@ -267,6 +270,7 @@ class Reservation:
             raise
 
     def write(self, text: str) -> Path:
+        """Write ``text`` over the reserved bytes (past them if longer), then rename the file to its path, which is returned. Raises OutputError (the file discarded) when it cannot."""
         data = text.encode("utf-8")
         os.lseek(self.file.fd, 0, os.SEEK_SET)  # over the reserved bytes first, then past them if longer
         self.file.size = 0
@@ -280,7 +284,9 @@ class Reservation:
         return self.file.commit()
 
     def write_json(self, obj) -> Path:
+        """Write ``obj`` as indented JSON (NaN refused: ValueError) with :meth:`write`; returns the path."""
         return self.write(json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
     def discard(self) -> None:
+        """Remove the reserved file without writing it."""
         self.file.discard()

@@ -86,12 +86,15 @@ class Sink:
     """Receives a run's rows. ``write`` gets a :class:`~fwformation.sim.types.Recording` of consecutive steps from ``row0``."""
 
     def open(self, meta: RunMeta) -> None:  # pragma: no cover - interface
+        """A run's recording opens: ``meta`` says who, how many steps and which extra columns."""
         pass
 
     def write(self, chunk, row0: int) -> None:  # pragma: no cover - interface
+        """Rows of consecutive steps, ``chunk`` (a Recording) starting at step ``row0``."""
         pass
 
     def close(self, end: RunEnd) -> None:  # pragma: no cover - interface
+        """The recording ended, as ``end`` says; the sink finishes its output."""
         pass
 
 
@@ -120,6 +123,15 @@ class AppendFile:
         self.done = False
 
     def append(self, data: bytes) -> None:
+        """Append ``data`` (bytes) at the end of the file.
+
+        Raises
+        ------
+        OutputFull
+            When the disk is full: the file is cut back to the last complete line, whose length it carries.
+        OutputError
+            On any other write error.
+        """
         view = memoryview(data)
         off = 0
         while off < len(view):
@@ -194,6 +206,7 @@ class Recorder:
 
     @property
     def streaming(self) -> bool:
+        """True when rows go to sinks as they are recorded."""
         return bool(self.sinks)
 
     def allocate(self, scn, backend_name: str, extra_names=(), more=None) -> None:
@@ -452,6 +465,7 @@ class MetricsSink(Sink):
         self.meta = None
 
     def open(self, meta: RunMeta) -> None:
+        """Start the metrics of a run of ``len(meta.ids)`` agents."""
         n = len(meta.ids)
         self.meta = meta
         self.parts: list = []
@@ -464,6 +478,7 @@ class MetricsSink(Sink):
         self.ext_max = {k: np.full(n, np.nan) for k in ("bank", "nz", "alpha")}
 
     def write(self, chunk, row0: int) -> None:
+        """Accumulate the position errors, saturation counts and last attitude errors of ``chunk``."""
         m = len(chunk.t)
         if m == 0:
             return
@@ -481,6 +496,7 @@ class MetricsSink(Sink):
                 self.ext_max[key] = np.fmax(self.ext_max[key], np.fmax.reduce(vals, axis=0))
 
     def close(self, end: RunEnd) -> None:
+        """Nothing to finish: the metrics are read from the sink after the run."""
         pass
 
     def series(self) -> np.ndarray:
@@ -553,6 +569,7 @@ class ThinSink(Sink):
         self.budget = max(1, int(budget))
 
     def open(self, meta: RunMeta) -> None:
+        """Choose the stride that keeps about ``budget`` samples for the run ``meta``."""
         self.meta = meta
         n = max(1, len(meta.ids))
         self.stride = max(1, math.ceil((meta.n_steps + 1) * n / self.budget))
@@ -560,6 +577,7 @@ class ThinSink(Sink):
         self.last = None  # the latest chunk's last step, when it was not a kept one
 
     def write(self, chunk, row0: int) -> None:
+        """Keep every stride-th step of ``chunk`` (counted from step 0 of the run), and its last step aside."""
         m = len(chunk.t)
         if m == 0:
             return
@@ -571,6 +589,7 @@ class ThinSink(Sink):
         self.last = None if last_global % self.stride == 0 else _take(chunk, np.array([m - 1]))
 
     def close(self, end: RunEnd) -> None:
+        """Nothing to finish: the kept rows are read from the sink after the run."""
         pass
 
     def recording(self, end: RunEnd | None = None):

@@ -108,6 +108,7 @@ class Recording:
 
     @property
     def n_rows(self) -> int:
+        """The number of recorded steps."""
         return len(self.t)
 
     def euler(self) -> np.ndarray:

@@ -181,6 +181,28 @@ class JSBSimBackend:
         return with_envelope_limits(scn, lambda k: frames[k].limits if frames[k] is not None else None)
 
     def start(self, scn, g0):
+        """Load one JSBSim FDM per flown aircraft at the initial configurations and trim it.
+
+        Parameters
+        ----------
+        scn : Scenario
+            The validated scenario (``backend``: airframes, ``fdm_hz``, inner loop, leader; ``environment``).
+        g0 : array, shape (N, 4, 4)
+            Initial configurations in SE(3), NED world, FRD body, m.
+
+        Returns
+        -------
+        BackendState
+            The state after trim: configurations (N, 4, 4), body twists (N, 6) ordered (omega rad/s, v m/s),
+            and the extra columns (airspeed, body attitude, surfaces, ...).
+
+        Raises
+        ------
+        SimulationFault
+            When ``fdm_hz`` does not fit ``dt``, an airframe cannot be loaded or trimmed, the terrain is
+            above the aircraft, JSBSim lacks a property, or the direct property I/O was required and is
+            not available.
+        """
         try:
             self.k = check_fdm_rate(scn)
         except ValueError as exc:
@@ -414,6 +436,24 @@ class JSBSimBackend:
         return self._raw_m, self._Rp_m
 
     def step(self, commands):
+        """Fly one control step: the inner loop and ``fdm_hz * dt`` FDM steps per aircraft.
+
+        Parameters
+        ----------
+        commands : array, shape (N, 6)
+            The controller's commands per agent: body rates (rad/s, FRD, of the controlled frame: the
+            flight path for ``path``/``energy``, the body for ``rate``) and the speed (m/s) in column 3.
+
+        Returns
+        -------
+        BackendState
+            The new configurations, twists and extra columns (as :meth:`start`).
+
+        Raises
+        ------
+        SimulationFault
+            On a non-finite state, ground contact, the stall or overspeed limits (naming the agent).
+        """
         commands = np.asarray(commands, dtype=float)
         cmd = commands[self.flown]
         h = self.h
@@ -574,6 +614,7 @@ class JSBSimBackend:
         return BackendState(g, xi, ExtraColumns(EXTRA_COLUMNS, ex, _EXTRA_INDEX))
 
     def close(self):
+        """Release the FDMs and the property handles; warns (logging) if the coherent-turbulence sampler clamped any sample. Idempotent, raises nothing."""
         clamped = int(self.atm_par[_ATM_CLAMP]) if getattr(self, "atm_par", None) is not None else 0
         if clamped:
             log.warning("coherent turbulence: %d wind samples fell outside the field's low-band grid (held at its "
