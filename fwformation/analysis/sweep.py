@@ -53,6 +53,7 @@ from typing import Callable
 import yaml
 
 from fwformation import __version__
+from fwformation.analysis.sweep_plots import plot_sweep
 from fwformation.io.report import write_text_atomic
 from fwformation.config.scenario import ScenarioError, load_scenario, parse_scenario
 from fwformation.errors import SweepError
@@ -723,10 +724,6 @@ def _stats(results: list) -> dict:
     }
 
 
-def _slug(key: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", key).strip("_") or "key"
-
-
 def write_outputs(plan: SweepPlan, out, *, plots: bool = True, extra: dict | None = None) -> dict:
     """Assemble ``sweep.csv``, ``sweep.json`` and the figures from the stored results.
 
@@ -801,67 +798,12 @@ def write_outputs(plan: SweepPlan, out, *, plots: bool = True, extra: dict | Non
 
 
 def _plot(plan: SweepPlan, rows: list, out: Path) -> list:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
+    """The figures (:mod:`fwformation.analysis.sweep_plots`) of the worst-follower RMS errors, grouped by swept key and value."""
     groups = [(s.key, [(t, [worst_rms(res) for run, res in rows if run.params[s.key] == t and res["status"] == "ok"],
                         sum(1 for run, _ in rows if run.params[s.key] == t)) for t in s.texts]) for s in plan.sets]
     if not groups:
         groups = [("all runs", [("all", [worst_rms(res) for _, res in rows if res["status"] == "ok"], len(rows))])]
-    names = []
-    for key, series in groups:
-        series = [(t, [x for x in xs if x is not None], n) for t, xs, n in series]
-        allv = [x for _, xs, _ in series for x in xs]
-        if not allv:
-            continue
-        logy = min(allv) > 0 and max(allv) / min(allv) > 30
-        slug = "all" if key == "all runs" else _slug(key)
-        labels = [f"{t}\n({len(xs)}/{n} ok)" if len(xs) != n else f"{t}\n(n={n})" for t, xs, n in series]
-        fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(series) + 2), 4.2))
-        present = [(lab, xs) for lab, (_, xs, _) in zip(labels, series) if xs]
-        ax.boxplot([xs for _, xs in present], showfliers=True)
-        ax.set_xticks(range(1, len(present) + 1), [lab for lab, _ in present])
-        ax.set_xlabel(key)
-        ax.set_ylabel("worst-follower RMS position error (m)")
-        ax.set_title(f"{plan.name}: {key}")
-        if logy:
-            ax.set_yscale("log")
-        ax.grid(True, alpha=0.3)
-        names.append(_save(fig, out / f"box_{slug}.png", plt))
-        fig, ax = plt.subplots(figsize=(6.0, 4.2))
-        for t, xs, n in series:
-            if not xs:
-                continue
-            xs = np.sort(xs)
-            ax.step(np.concatenate([[xs[0]], xs]), np.concatenate([[0.0], np.arange(1, len(xs) + 1) / n]), where="post", label=f"{key}={t}" if key != "all runs" else f"{len(xs)} runs")
-        ax.set_xlabel("worst-follower RMS position error (m)")
-        ax.set_ylabel("fraction of runs")
-        ax.set_ylim(0, 1.02)
-        if logy:
-            ax.set_xscale("log")
-        ax.set_title(f"{plan.name}: CDF by {key}")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
-        names.append(_save(fig, out / f"cdf_{slug}.png", plt))
-    return names
-
-
-def _save(fig, path: Path, plt) -> str:
-    from fwformation.sim.recorder import partial_name
-
-    tmp = partial_name(path)
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    finally:
-        plt.close(fig)
-    return path.name
+    return plot_sweep(plan.name, groups, out)
 
 
 def quantile_text(x) -> str:
