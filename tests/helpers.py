@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
-import textwrap
+import sys
+from pathlib import Path
 
 import numpy as np
 from scipy import linalg
 
 from fwformation import cli
+
+# the scenario texts the tools use too live in tools/_common.py (tools must not import the tests)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+from _common import SMALL, STURN, chain_text, sturn_text  # noqa: E402,F401  - re-exported for the tests
 
 
 def twist_matrix(xi):
@@ -18,29 +23,6 @@ def twist_matrix(xi):
     X[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
     X[:3, 3] = xi[3:]
     return X
-
-# a 3-agent scenario on a climbing helix, short enough for end-to-end tests
-SMALL = textwrap.dedent(
-    """\
-    name: small
-    duration: 2.0
-    dt: 0.02
-    reference:
-      v: 20.0
-      omega: [-0.01, 0.0, 0.1]
-      initial: {position: [0, 0, -100], euler_deg: [0, 0, 0]}
-    controller: {kp: 0.8, ka: 1.0}
-    limits:
-      leader:   {alpha: 0.11, v: [19, 21]}
-      follower: {alpha: 0.5, v: [14, 26]}
-    agents:
-      - {id: L, parents: []}
-      - {id: F1, parents: [L], offset: [-15, -15, 0],
-         initial_error: {position: [3, -2, 1], euler_deg: [0, 3, -5]}}
-      - {id: F2, parents: [L, F1], weights: [0.5], offset: [-10, 10, 0],
-         initial_error: {position: [-2, 2, -1]}}
-    """
-)
 
 # three Aerosondes on a climbing helix, for the 6-DOF and MAVLink tests
 THREE = """\
@@ -65,38 +47,6 @@ agents:
 
 
 
-# ------------------------------------------------------------------ time-varying references (P-RTI, issue 12)
-# the issue's S-turn: a chain of six levels with one two-parent node
-STURN = """\
-name: s-turn
-duration: 20.0
-dt: 0.01
-reference:
-  v: 25.0
-  omega: [0, "0.004*sin(2*pi*t/37)", "0.04*sin(2*pi*t/53)"]
-  initial: {position: [0, 0, -150], euler_deg: [0, 0, 0]}
-controller: {kp: 0.5, ka: 0.3}
-limits:
-  leader:   {alpha: 0.1, v: [24, 26]}
-  follower: {alpha: 1.0, v: [10, 40]}
-agents:
-  - {id: L, parents: []}
-  - {id: A, parents: [L], offset: [-10, -10, 0]}
-  - {id: B, parents: [A], offset: [-10, 10, 0]}
-  - {id: C, parents: [B], offset: [-10, -10, 0]}
-  - {id: D, parents: [C, B], weights: [0.5], offset: [-10, 10, 0]}
-  - {id: E, parents: [D], offset: [-10, -10, 0]}
-  - {id: F, parents: [E], offset: [-10, 10, 0]}
-"""
-
-
-def chain_text(levels=12, duration=20.0):
-    agents = ["  - {id: A0, parents: []}"]
-    for i in range(1, levels + 1):
-        agents.append(f"  - {{id: A{i}, parents: [A{i - 1}], offset: [-10, {-6 if i % 2 else 6}, 0]}}")
-    head = STURN.split("agents:")[0].replace("duration: 20.0", f"duration: {duration}").replace(
-        "follower: {alpha: 1.0, v: [10, 40]}", "follower: {alpha: 2.0, v: [5, 60]}")
-    return head + "agents:\n" + "\n".join(agents) + "\n"
 
 
 # two- and three-parent nodes, a rolled slot (the parents of K differ by 0.5 rad: the closed-form branch of

@@ -21,30 +21,15 @@ import signal
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "fwformation.cli"]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-SMALL = textwrap.dedent("""\
-    name: small
-    duration: 2.0
-    dt: 0.02
-    reference:
-      v: 20.0
-      omega: [-0.01, 0.0, 0.1]
-      initial: {position: [0, 0, -100], euler_deg: [0, 0, 0]}
-    controller: {kp: 0.8, ka: 1.0}
-    limits:
-      leader:   {alpha: 0.11, v: [19, 21]}
-      follower: {alpha: 0.5, v: [14, 26]}
-    agents:
-      - {id: L, parents: []}
-      - {id: F1, parents: [L], offset: [-15, -15, 0], initial_error: {position: [3, -2, 1]}}
-      - {id: F2, parents: [L, F1], weights: [0.5], offset: [-10, 10, 0]}
-    """)
+from _common import SMALL  # noqa: E402  - the tests' small helix scenario (tests/helpers.py re-exports it)
+
 THREE = SMALL.replace("v: 20.0", "v: 24.0").replace("omega: [-0.01, 0.0, 0.1]", "omega: [-0.008, 0.0, 0.08]") \
     .replace("v: [19, 21]", "v: [23.5, 24.5]").replace("follower: {alpha: 0.5, v: [14, 26]}", "follower: {alpha: 0.5, v: [19, 29]}") \
     .replace("dt: 0.02", "dt: 0.01").replace("initial: {position: [0, 0, -100]", "initial: {position: [0, 0, -120]")

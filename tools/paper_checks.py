@@ -40,6 +40,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import chain_text as _chain_text, sturn_text  # noqa: E402
 
 from fwformation.backends import get_backend  # noqa: E402
 from fwformation.formation.feasibility import feasible_attitude, slot_velocity  # noqa: E402
@@ -53,39 +56,13 @@ VARIANTS = {
     "rigid slot rates (old ideal)": {"prti_feedforward": "ideal"},
 }
 
-# the issue's S-turn: L, then A..F a chain of six levels, D with two parents (C, B)
-STURN = """\
-name: s-turn
-duration: 160.0
-dt: 0.01
-reference:
-  v: 25.0
-  omega: [0, "0.004*sin(2*pi*t/37)", "0.04*sin(2*pi*t/53)"]
-  initial: {position: [0, 0, -150], euler_deg: [0, 0, 0]}
-controller: {kp: 0.5, ka: 0.3}
-limits:
-  leader:   {alpha: 0.1, v: [24, 26]}
-  follower: {alpha: 1.0, v: [10, 40]}
-agents:
-  - {id: L, parents: []}
-  - {id: A, parents: [L], offset: [-10, -10, 0], initial_error: {position: [2, -1, 1]}}
-  - {id: B, parents: [A], offset: [-10, 10, 0], initial_error: {position: [-1, 2, -1]}}
-  - {id: C, parents: [B], offset: [-10, -10, 0], initial_error: {position: [1, 1, 1]}}
-  - {id: D, parents: [C, B], weights: [0.5], offset: [-10, 10, 0], initial_error: {position: [-1, -1, 1]}}
-  - {id: E, parents: [D], offset: [-10, -10, 0], initial_error: {position: [1, -2, 0]}}
-  - {id: F, parents: [E], offset: [-10, 10, 0], initial_error: {position: [2, 1, -1]}}
-"""
+# the issue's S-turn (L, then A..F a chain of six levels, D with two parents), 160 s from initial errors
+STURN = sturn_text(160.0, initial_errors=True)
 
 
 def chain_text(levels: int = 12) -> str:
     """The S-turn's reference flown by a chain of ``levels`` followers (the first one 1.5 m off its slot)."""
-    agents = ["  - {id: A0, parents: []}"]
-    for i in range(1, levels + 1):
-        err = ", initial_error: {position: [1, -1, 0.5]}" if i == 1 else ""
-        agents.append(f"  - {{id: A{i}, parents: [A{i - 1}], offset: [-10, {-6 if i % 2 else 6}, 0]{err}}}")
-    head = STURN.split("agents:")[0].replace("name: s-turn", "name: chain-12").replace(
-        "follower: {alpha: 1.0, v: [10, 40]}", "follower: {alpha: 2.0, v: [5, 60]}")
-    return head + "agents:\n" + "\n".join(agents) + "\n"
+    return _chain_text(levels, 160.0, name="chain-12", first_error=True)
 
 
 def _text_scenario(text: str):
