@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import sys
 from pathlib import Path
@@ -120,3 +121,27 @@ def steady_filter(dt, m, q, sp, sv):
     P_prior = linalg.solve_discrete_are(Fm.T, np.eye(2), Qm, R)
     K = P_prior @ np.linalg.inv(P_prior + R)
     return P_prior, (np.eye(2) - K) @ P_prior, K
+
+
+@contextlib.contextmanager
+def lane_spy():
+    """Note, for every ``simulate`` call inside the block, whether it took the fast lane.
+
+    Wraps ``fwformation.sim.loop._lane_of`` (restored on exit); yields the list that gets one bool
+    per call (True: the backend returned a lane runner).
+    """
+    from fwformation.sim import loop
+
+    taken = []
+    orig = loop._lane_of
+
+    def spy(backend, ctrl, state):
+        runner = orig(backend, ctrl, state)
+        taken.append(runner is not None)
+        return runner
+
+    loop._lane_of = spy
+    try:
+        yield taken
+    finally:
+        loop._lane_of = orig

@@ -16,7 +16,7 @@ from fwformation.backends.jsbsim.backend import JSBSimBackend
 from fwformation.config.scenario import load_scenario
 from fwformation.sim import loop as sim
 
-from helpers import THREE, write
+from helpers import THREE, lane_spy, write
 
 pytestmark = pytest.mark.jsbsim
 
@@ -31,20 +31,9 @@ def _arrays(rec):
                          ids=["commanded", "virtual-measured"])
 def test_energy_lane_is_bit_identical_to_the_generic_loop(tmp_path, text):
     scn = load_scenario(write(tmp_path, text)).with_duration(1.5)
-    taken = []
-    orig = sim._lane_of
-
-    def spy(backend, ctrl, state):
-        runner = orig(backend, ctrl, state)
-        taken.append(runner is not None)
-        return runner
-
-    sim._lane_of = spy
-    try:
+    with lane_spy() as taken:
         generic = sim.simulate(scn, JSBSimBackend(), lane=False)
         laned = sim.simulate(scn, JSBSimBackend())
-    finally:
-        sim._lane_of = orig
     assert taken == [True] and generic.status == laned.status == "ok" and generic.n_rows == 76
     for a, b in zip(_arrays(generic), _arrays(laned)):
         assert np.array_equal(a, b, equal_nan=True)

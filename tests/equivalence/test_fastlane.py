@@ -17,7 +17,7 @@ from fwformation.sim import loop as sim  # noqa: E402
 from fwformation.backends.jsbsim.backend import JSBSimBackend  # noqa: E402
 from fwformation.config.scenario import load_scenario  # noqa: E402
 
-from helpers import THREE, write  # noqa: E402
+from helpers import THREE, lane_spy, write  # noqa: E402
 
 pytestmark = pytest.mark.jsbsim
 
@@ -25,20 +25,9 @@ TURNING = THREE.replace("  omega: [-0.008, 0.0, 0.08]", "  omega: [-0.008, 0.0, 
 
 
 def _both(scn, monkeypatch=None):
-    used = []
-    orig = sim._lane_of
-
-    def spy(backend, ctrl, state):
-        runner = orig(backend, ctrl, state)
-        used.append(runner is not None)
-        return runner
-
-    sim._lane_of = spy
-    try:
+    with lane_spy() as used:
         generic = sim.simulate(scn, JSBSimBackend(), lane=False)
         laned = sim.simulate(scn, JSBSimBackend())
-    finally:
-        sim._lane_of = orig
     assert used == [True], "the lane was not taken"
     return generic, laned
 
@@ -91,22 +80,11 @@ def test_lane_ends_on_a_fault_with_the_same_rows_and_message(tmp_path, monkeypat
 
 def test_no_lane_with_an_on_step_hook_or_the_numpy_engine(tmp_path):
     scn = load_scenario(write(tmp_path, THREE)).with_duration(0.2)
-    seen = []
-    orig = sim._lane_of
-
-    def spy(*a):
-        runner = orig(*a)
-        seen.append(runner is not None)
-        return runner
-
-    sim._lane_of = spy
-    try:
+    with lane_spy() as seen:
         rec = sim.simulate(scn, JSBSimBackend(), on_step=lambda *a: None)
         assert rec.status == "ok" and seen == []  # not even asked
         rec = sim.simulate(scn, JSBSimBackend(), engine="numpy")
         assert rec.status == "ok" and seen == [False]
-    finally:
-        sim._lane_of = orig
 
 
 def test_ctrl_c_in_the_lane_keeps_the_rows_like_the_generic_loop(tmp_path, monkeypatch):

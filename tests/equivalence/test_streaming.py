@@ -19,7 +19,7 @@ from fwformation.io.report import CsvSink, follower_metrics, write_csv
 from fwformation.sim.loop import simulate
 from fwformation.sim.recorder import MetricsSink, Recorder, ThinSink
 
-from helpers import SMALL, THREE, write
+from helpers import SMALL, THREE, lane_spy, write
 
 
 def _streamed(scn, backend_factory, tmp_path, chunk_rows, acmi_rate=10.0):
@@ -85,22 +85,9 @@ def test_thin_copy_is_bounded_and_keeps_the_ends(tmp_path):
 def test_jsbsim_lane_streaming_is_the_in_memory_recording(tmp_path):
     from fwformation.backends.jsbsim.backend import JSBSimBackend
 
-    from fwformation.sim import loop
-
-    used = []
-    orig = loop._lane_of
-
-    def spy(backend, ctrl, state):
-        runner = orig(backend, ctrl, state)
-        used.append(runner is not None)
-        return runner
-
     scn = load_scenario(write(tmp_path, THREE)).with_duration(3.0)
-    loop._lane_of = spy
-    try:
+    with lane_spy() as used:
         whole = _compare(scn, JSBSimBackend, tmp_path, (5, 64))  # 5 rows: one step per chunk, a hand-off every step
-    finally:
-        loop._lane_of = orig
     assert used == [True, True, True], "the fast lane was not taken"
     assert whole.status == "ok" and whole.n_rows == 151
     assert whole.extras and "airspeed_mps" in whole.extras  # the lane's extra block, streamed too
