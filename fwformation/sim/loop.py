@@ -194,121 +194,183 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
         says which). A signal that arrives after the last row is recorded
         (while the outputs are finished) is re-raised once they are.
     """
-    from fwformation.sim.recorder import Recorder, RunEnd
-
-    scn = scenario
-    rec = recorder if recorder is not None else Recorder()
-    K = scn.n_steps
-    dt = scn.dt_s
-    n = scn.dag.n
-    mode = scn.controller.prti_feedforward
-    rates = _SlotRates(scn, mode) if mode in ("ideal", "exact") else None
-    # the reference (and the root's command) at each step's midpoint with the exact feed-forward
-    xis = _RefTwist(scn, midpoint=mode == "exact" and not rates.constant)
-    # a backend may narrow the controller's saturation limits to what its vehicles can follow
-    narrow = getattr(backend, "controller_scenario", None)
-    ctrl = make_controller(narrow(scn) if narrow is not None else scn, engine)
-    advance = _reference_stepper(engine)
-    status, message, who, when = "ok", "", None, None
-    rows = 0
-    t0 = time.perf_counter()
-    g_ref = scn.reference.g0.copy()
-    know = None
+    run = _Run(scenario, backend, recorder, engine, progress)
     try:
         try:
-            state = backend.start(scn, initial_configurations(scn))
-            names = _extra_names(state.extras)
-            if scn.links is not None or scn.sensors is not None:
-                know = _knowledge(scn, backend, state, xis.at(0))
-                rec.allocate(scn, backend.name, names, (tuple(know.columns(0)), know.columns))
-            else:
-                rec.allocate(scn, backend.name, names)
-            g_all, cmd_all, act_all, pe_all, ae_all, block = rec.buffers
-            every = rec.flush_every
-            run_lane = _lane_of(backend, ctrl, state) if lane is not False and on_step is None else None
-            laned = run_lane is not None
-            if laned:
-                rows, err = run_lane(g_ref, _lane_tables(scn, rates, xis, n), rec.buffers, progress, know=know,
-                                     flush=rec.flush if every else None, flush_every=every, last_step=K,
-                                     counters=rec.counters)
-                if err is not None:
-                    raise err
-            index = {nm: q for q, nm in enumerate(names)}
-            warned = False
-            row0 = rec.row0
-            xtab, xstart, xend = None, 0, 0  # the reference table of the steps xstart..xend-1 (refilled as k leaves it)
-            for k in range(0 if laned else K + 1):  # the generic loop
-                g = state.g
-                # the sum is finite when every entry is (cheap); the exact test only if not
-                if not math.isfinite(g.sum()) and not np.isfinite(g).all():
-                    bad = int(np.argmax(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
-                    raise SimulationFault("the state is not finite (NaN)", scn.agents[bad].id)
-                if k >= xend:
-                    xtab, xstart = xis.table_at(k), k
-                    xend = xis.end
-                xk = xtab[k - xstart]
-                if know is None:
-                    out = ctrl.step(g_ref, xk, g, state.xi, rates.at(k) if rates is not None else None)
-                else:  # the controller on what the agents know; the recorded errors against the truth
-                    gs, views = know.before(k, g)
-                    out = ctrl.step(g_ref, xk, gs, state.xi, rates.at(k) if rates is not None else None, views=views)
-                    reported = state.xi if state.xi is not None else (out.src if out.src is not None else out.cmd)
-                    know.after(k, g, gs, g_ref, reported, out)
-                r = k - row0
-                g_all[r] = g
-                cmd_all[r] = out.cmd
-                act_all[r] = out.active
-                pe_all[r] = out.pos_err_m
-                ae_all[r] = out.att_err_rad
-                ex = state.extras
-                if names:
-                    if isinstance(ex, ExtraColumns) and ex.names == names:
-                        block[r] = ex.values
-                    else:
-                        for q, nm in enumerate(names):
-                            block[r, :, q] = ex[nm] if nm in ex else np.nan
-                if not warned and ex and len(ex) != len(names) and any(nm not in index for nm in ex):
-                    warned = True
-                    log.warning("%s: extra signals that appeared after the start are not recorded: %s", backend.name,
-                                ", ".join(sorted(str(nm) for nm in ex if nm not in index)))
-                rec.rows = rows = k + 1
-                if on_step is not None:
-                    on_step(k, k * dt, state, out)
-                if k == K:
-                    break
-                if every is not None and rows - row0 >= every:
-                    row0 = rec.flush(rows)
-                state = backend.step(out.cmd)
-                g_ref = advance(g_ref, xk, dt)
-                if progress is not None and (k + 1) % 100 == 0:
-                    progress(100)
-        except SimulationFault as exc:
-            status, message, who = "fault", str(exc), exc.agent
-            when = rows * dt if rows else 0.0
-            log.warning("run ended at t = %.3f s: %s%s", when, message, f" ({who})" if who else "")
-        except OutputError as exc:
-            status, message = "fault", f"the outputs could not be written: {exc}"
-            when = rec.committed * dt
-            log.warning("run ended at t = %.3f s: %s", when, message)
-        except KeyboardInterrupt as exc:
-            status, message = "interrupted", getattr(exc, "message", "interrupted by the user (Ctrl-C)")
-            when = max(rows - 1, 0) * dt
-            log.warning("run %s at t = %.3f s", message, when)
+            state = run.start()
+            if not run.hand_to_lane(state, lane is not False and on_step is None):
+                run.generic_loop(state, on_step)
+        except (SimulationFault, OutputError, KeyboardInterrupt) as exc:
+            run.ended_by(exc)
         finally:
             backend.close()
     finally:
+        run.finish()
+    return run.recording()
+
+
+class _Run:
+    """One run of :func:`simulate`: what its steps share, and the steps themselves.
+
+    ``start`` (the backend's start and the recorder's buffers), ``hand_to_lane`` (the backend's
+    compiled lane runs every step) or ``generic_loop`` (one control step at a time: ``_control``,
+    ``_record``, then the backend and the reference advance), ``ended_by`` (a fault, an output
+    error or Ctrl-C: the status), ``finish`` (the recorder's last rows and the run's end).
+    """
+
+    def __init__(self, scn, backend, recorder, engine, progress):
+        from fwformation.sim.recorder import Recorder
+
+        self.scn, self.backend, self.progress = scn, backend, progress
+        self.rec = recorder if recorder is not None else Recorder()
+        mode = scn.controller.prti_feedforward
+        self.rates = _SlotRates(scn, mode) if mode in ("ideal", "exact") else None
+        # the reference (and the root's command) at each step's midpoint with the exact feed-forward
+        self.xis = _RefTwist(scn, midpoint=mode == "exact" and not self.rates.constant)
+        # a backend may narrow the controller's saturation limits to what its vehicles can follow
+        narrow = getattr(backend, "controller_scenario", None)
+        self.ctrl = make_controller(narrow(scn) if narrow is not None else scn, engine)
+        self.advance = _reference_stepper(engine)
+        self.status, self.message, self.who, self.when = "ok", "", None, None
+        self.rows = 0
+        self.t0 = time.perf_counter()
+        self.g_ref = scn.reference.g0.copy()
+        self.know = None
+        self.names = ()
+
+    def start(self):
+        """Start the backend at the initial configurations and allocate the recording (with the knowledge columns)."""
+        scn, backend, rec = self.scn, self.backend, self.rec
+        state = backend.start(scn, initial_configurations(scn))
+        self.names = _extra_names(state.extras)
+        if scn.links is not None or scn.sensors is not None:
+            self.know = _knowledge(scn, backend, state, self.xis.at(0))
+            rec.allocate(scn, backend.name, self.names, (tuple(self.know.columns(0)), self.know.columns))
+        else:
+            rec.allocate(scn, backend.name, self.names)
+        return state
+
+    def hand_to_lane(self, state, allowed: bool) -> bool:
+        """Run every step in the backend's compiled lane when ``allowed`` and it offers one; False if it does not."""
+        run_lane = _lane_of(self.backend, self.ctrl, state) if allowed else None
+        if run_lane is None:
+            return False
+        rec, every = self.rec, self.rec.flush_every
+        self.rows, err = run_lane(self.g_ref, _lane_tables(self.scn, self.rates, self.xis, self.scn.dag.n), rec.buffers,
+                                  self.progress, know=self.know, flush=rec.flush if every else None, flush_every=every,
+                                  last_step=self.scn.n_steps, counters=rec.counters)
+        if err is not None:
+            raise err
+        return True
+
+    def generic_loop(self, state, on_step) -> None:
+        """Steps 0..K one at a time: check, control, record, observe, then advance the backend and the reference."""
+        scn, rec, backend, xis, progress = self.scn, self.rec, self.backend, self.xis, self.progress
+        K, dt, n = scn.n_steps, scn.dt_s, scn.dag.n
+        every = rec.flush_every
+        row0 = rec.row0
+        xtab, xstart, xend = None, 0, 0  # the reference table of the steps xstart..xend-1 (refilled as k leaves it)
+        for k in range(K + 1):
+            g = state.g
+            _check_finite(g, n, scn)
+            if k >= xend:
+                xtab, xstart = xis.table_at(k), k
+                xend = xis.end
+            xk = xtab[k - xstart]
+            out = self._control(k, g, xk, state)
+            self._record(k - row0, g, out, state.extras)
+            rec.rows = self.rows = k + 1
+            if on_step is not None:
+                on_step(k, k * dt, state, out)
+            if k == K:
+                break
+            if every is not None and self.rows - row0 >= every:
+                row0 = rec.flush(self.rows)
+            state = backend.step(out.cmd)
+            self.g_ref = self.advance(self.g_ref, xk, dt)
+            if progress is not None and (k + 1) % 100 == 0:
+                progress(100)
+
+    def _control(self, k, g, xk, state):
+        """The controller's step k on the true configurations, or on what the agents know (links, sensors)."""
+        rates, know = self.rates, self.know
+        slot = rates.at(k) if rates is not None else None
+        if know is None:
+            return self.ctrl.step(self.g_ref, xk, g, state.xi, slot)
+        # the controller on what the agents know; the recorded errors against the truth
+        gs, views = know.before(k, g)
+        out = self.ctrl.step(self.g_ref, xk, gs, state.xi, slot, views=views)
+        reported = state.xi if state.xi is not None else (out.src if out.src is not None else out.cmd)
+        know.after(k, g, gs, self.g_ref, reported, out)
+        return out
+
+    def _record(self, r, g, out, ex) -> None:
+        """Row r of the recorder's buffers: configurations, commands, saturation, errors, the backend's extra signals."""
+        g_all, cmd_all, act_all, pe_all, ae_all, block = self.rec.buffers
+        names = self.names
+        g_all[r] = g
+        cmd_all[r] = out.cmd
+        act_all[r] = out.active
+        pe_all[r] = out.pos_err_m
+        ae_all[r] = out.att_err_rad
+        if names:
+            if isinstance(ex, ExtraColumns) and ex.names == names:
+                block[r] = ex.values
+            else:
+                for q, nm in enumerate(names):
+                    block[r, :, q] = ex[nm] if nm in ex else np.nan
+        if not self._warned and ex and len(ex) != len(names) and any(nm not in names for nm in ex):
+            self._warned = True
+            log.warning("%s: extra signals that appeared after the start are not recorded: %s", self.backend.name,
+                        ", ".join(sorted(str(nm) for nm in ex if nm not in names)))
+
+    _warned = False
+
+    def ended_by(self, exc) -> None:
+        """The status, message, agent and time of a run that a fault, an output error or Ctrl-C ended."""
+        dt = self.scn.dt_s
+        if isinstance(exc, SimulationFault):
+            self.status, self.message, self.who = "fault", str(exc), exc.agent
+            self.when = self.rows * dt if self.rows else 0.0
+            log.warning("run ended at t = %.3f s: %s%s", self.when, self.message, f" ({self.who})" if self.who else "")
+        elif isinstance(exc, OutputError):
+            self.status, self.message = "fault", f"the outputs could not be written: {exc}"
+            self.when = self.rec.committed * dt
+            log.warning("run ended at t = %.3f s: %s", self.when, self.message)
+        else:
+            self.status, self.message = "interrupted", getattr(exc, "message", "interrupted by the user (Ctrl-C)")
+            self.when = max(self.rows - 1, 0) * dt
+            log.warning("run %s at t = %.3f s", self.message, self.when)
+
+    def finish(self) -> None:
+        """Close the recording: an empty one (a CSV with its header) if the backend did not start, then its end."""
+        from fwformation.sim.recorder import RunEnd
+
+        rec = self.rec
         try:
-            if not rec.allocated:  # the backend did not start: an empty recording (a CSV with its header)
+            if not rec.allocated:
                 try:
-                    rec.allocate(scn, backend.name, ())
+                    rec.allocate(self.scn, self.backend.name, ())
                 except OutputError as exc:
                     log.error("%s", exc)
         finally:
-            rec.finish(max(rows, rec.rows_now()), RunEnd(status, message, who, when, time.perf_counter() - t0))
-    out = rec.recording()
-    out.info = dict(getattr(backend, "info", None) or {})
-    out.knowledge = know
-    return out
+            rec.finish(max(self.rows, rec.rows_now()),
+                       RunEnd(self.status, self.message, self.who, self.when, time.perf_counter() - self.t0))
+
+    def recording(self) -> Recording:
+        """The run's Recording, with the backend's ``info`` and the knowledge (links, estimates) attached."""
+        out = self.rec.recording()
+        out.info = dict(getattr(self.backend, "info", None) or {})
+        out.knowledge = self.know
+        return out
+
+
+def _check_finite(g, n, scn) -> None:
+    """SimulationFault naming the first agent whose configuration is not finite."""
+    # the sum is finite when every entry is (cheap); the exact test only if not
+    if not math.isfinite(g.sum()) and not np.isfinite(g).all():
+        bad = int(np.argmax(~np.all(np.isfinite(g.reshape(n, -1)), axis=1)))
+        raise SimulationFault("the state is not finite (NaN)", scn.agents[bad].id)
 
 
 def _knowledge(scn, backend, state, xi_ref0):
