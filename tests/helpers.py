@@ -145,3 +145,21 @@ def lane_spy():
         yield taken
     finally:
         loop._lane_of = orig
+
+
+def nan_backend(agent: int = 2, at_step: int = 30):
+    """A kinematic backend class whose ``step`` number ``at_step`` returns a NaN in agent ``agent``'s
+    north position (the state check then ends the run with a fault at that step)."""
+    from fwformation.backends.kinematic import KinematicBackend
+
+    class NanAt(KinematicBackend):
+        name = "kinematic"
+
+        def step(self, commands):
+            st = super().step(commands)
+            self.k = getattr(self, "k", 0) + 1
+            if self.k == at_step:
+                st.g[agent, 0, 3] = np.nan
+            return st
+
+    return NanAt

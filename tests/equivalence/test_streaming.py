@@ -19,7 +19,7 @@ from fwformation.io.report import CsvSink, follower_metrics, write_csv
 from fwformation.sim.loop import simulate
 from fwformation.sim.recorder import MetricsSink, Recorder, ThinSink
 
-from helpers import SMALL, THREE, lane_spy, write
+from helpers import SMALL, THREE, lane_spy, nan_backend, write
 
 
 def _streamed(scn, backend_factory, tmp_path, chunk_rows, acmi_rate=10.0):
@@ -56,14 +56,7 @@ def test_kinematic_streaming_is_the_in_memory_recording(tmp_path, chunks):
 
 
 def test_a_fault_streams_the_rows_up_to_it(tmp_path):
-    class Faulty(KinematicBackend):
-        def step(self, commands):
-            st = super().step(commands)
-            self.k = getattr(self, "k", 0) + 1
-            if self.k == 30:
-                st.g[2, 0, 3] = np.nan
-            return st
-
+    Faulty = nan_backend(agent=2, at_step=30)
     scn = load_scenario(write(tmp_path, SMALL))
     whole = _compare(scn, Faulty, tmp_path, (4, 9))
     assert whole.status == "fault" and whole.n_rows == 30

@@ -14,7 +14,7 @@ import pytest
 
 from fwformation.io.report import CSV_HEADER
 
-from helpers import SMALL, run_cli, write
+from helpers import SMALL, nan_backend, run_cli, write
 
 HEADER_START = "t,agent,x,y,z,roll,pitch,yaw,cmd_wx,cmd_wy,cmd_wz,cmd_v,pos_err_m,att_err_rad"
 
@@ -158,18 +158,8 @@ def test_unknown_backend_and_unwritable_out(capsys, tmp_path):
 def test_fault_keeps_rows_and_exits_3(capsys, tmp_path, monkeypatch):
     """A backend that goes NaN mid-run: CSV up to then, summary says what/when/who, exit 3."""
     from fwformation import backends
-    from fwformation.backends.kinematic import KinematicBackend
 
-    class Faulty(KinematicBackend):
-        name = "kinematic"
-
-        def step(self, commands):
-            st = super().step(commands)
-            self.k = getattr(self, "k", 0) + 1
-            if self.k == 30:
-                st.g[2, 0, 3] = np.nan
-            return st
-
+    Faulty = nan_backend(agent=2, at_step=30)
     monkeypatch.setattr(backends, "get_backend", lambda name, **kw: Faulty())
     out = tmp_path / "o"
     code, _, err = run_cli(capsys, "run", write(tmp_path, SMALL), "--out", out, "--no-plots")
