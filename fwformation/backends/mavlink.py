@@ -99,7 +99,7 @@ class MavlinkBackend:
 
     Parameters
     ----------
-    streamer : fwformation.io.mavlink.Streamer
+    streamer : fwformation.io.mavlink_stream.Streamer
         The links and the setpoint stream.
     timeout_s : float
         How long :meth:`connect` waits for every vehicle's telemetry (wall s).

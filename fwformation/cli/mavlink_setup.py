@@ -6,7 +6,8 @@ import math
 
 from fwformation.backends.jsbsim.airframe import find_airframe
 from fwformation.errors import MavlinkError
-from fwformation.io.mavlink import MavlinkSession, Streamer, VehicleLink, form_mask, link_urls, parse_sysids
+from fwformation.io.mavlink import VehicleLink, form_mask, link_urls, parse_sysids
+from fwformation.io.mavlink_stream import MavlinkSession, Streamer
 
 __all__ = ["setup"]
 
