@@ -237,6 +237,7 @@ class _Run:
         self.g_ref = scn.reference.g0.copy()
         self.know = None
         self.names = ()
+        self._warned = False  # extra signals that appeared after the start: said once
 
     def start(self):
         """Start the backend at the initial configurations and allocate the recording (with the knowledge columns)."""
@@ -323,8 +324,6 @@ class _Run:
             self._warned = True
             log.warning("%s: extra signals that appeared after the start are not recorded: %s", self.backend.name,
                         ", ".join(sorted(str(nm) for nm in ex if nm not in names)))
-
-    _warned = False
 
     def ended_by(self, exc) -> None:
         """The status, message, agent and time of a run that a fault, an output error or Ctrl-C ended."""
