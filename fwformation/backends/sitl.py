@@ -25,7 +25,8 @@ Instances
 
     *PX4*: ``bin/px4 -d -i N -w DIR ETC`` with ``PX4_SIM_MODEL=sihsim_airplane``,
     ``PX4_SIMULATOR=sihsim``, ``PX4_SIM_SPEED_FACTOR=K``, ``PX4_HOME_LAT/LON/ALT``;
-    N is a free PX4 instance number (its ``/tmp/px4_lock-N`` not held). A
+    N is a free PX4 instance number (its ``/tmp/px4_lock-N`` not held, and
+    claimed against other fwformation runs by ``/tmp/fwformation-px4-N.lock``). A
     directory ``DIR/px4-path`` goes first on its PATH with links to ``bin/px4``
     for its ``px4-*`` commands (a copied build keeps them as plain files), a
     ``px4-rc.mavlink`` that starts only the offboard link (PX4 on UDP B, sending
@@ -33,7 +34,9 @@ Instances
     -1 (no logs) and the lines of ``--sitl-defaults`` (``NAME VALUE``).
 
     Ports come from a range below the kernel's ephemeral range (which the
-    rest of the test suite binds), each block of 10 probed free first.
+    rest of the test suite binds), each block of 10 probed free first and
+    claimed for the fleet's life by ``/tmp/fwformation-sitl-ports-B.lock``, so
+    concurrent runs on one machine never share a block.
 
 Homes
     Each instance's home is its agent's ideal slot at t = 0 projected onto the
@@ -238,7 +241,34 @@ def _port_free(port: int, kind: int) -> bool:
 
 
 _claimed_lock = threading.Lock()
-_claimed: set = set()  # port blocks of live fleets of this process
+_claimed: dict = {}  # port blocks of live fleets of this process: base -> the claim file's descriptor
+CLAIM_DIR = Path("/tmp")  # where PX4 keeps its px4_lock-N; our claim files sit beside them
+
+
+def claim_file(name: str):
+    """An exclusive, non-blocking ``flock`` on ``CLAIM_DIR/name``, held for the life of the descriptor.
+
+    Two fwformation processes that probe the same free port block or PX4
+    instance number at the same moment would otherwise both take it (a probe
+    is not a reservation). The lock is per open file description, so a second
+    claim fails in this process too, and it goes when its holder dies.
+
+    Returns
+    -------
+    int or None
+        The open descriptor (close it to release), or None if another
+        holder has it (or the directory cannot be written).
+    """
+    try:
+        fd = os.open(CLAIM_DIR / name, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 def _ephemeral_low() -> int:
@@ -250,25 +280,31 @@ def _ephemeral_low() -> int:
 
 
 def _claim_block(tcp: tuple, udp: tuple) -> int:
-    """A free block base B (multiple of 10) with B+tcp free for TCP and B+udp free for UDP; claimed for this process."""
+    """A free block base B (multiple of 10) with B+tcp free for TCP and B+udp free for UDP, claimed across processes."""
     hi = min(PORT_RANGE[1], _ephemeral_low()) - 10
     with _claimed_lock:
         for base in range(PORT_RANGE[0], hi, 10):
             if base in _claimed:
                 continue
+            fd = claim_file(f"fwformation-sitl-ports-{base}.lock")
+            if fd is None:  # another fwformation run holds it
+                continue
             if all(_port_free(base + d, socket.SOCK_STREAM) for d in tcp) and all(_port_free(base + d, socket.SOCK_DGRAM) for d in udp):
-                _claimed.add(base)
+                _claimed[base] = fd
                 return base
+            os.close(fd)
     raise MavlinkError(f"--sitl: no free block of ports in {PORT_RANGE[0]}..{hi}")
 
 
 def _release_block(base) -> None:
     with _claimed_lock:
-        _claimed.discard(base)
+        fd = _claimed.pop(base, None)
+    if fd is not None:
+        os.close(fd)
 
 
 def _px4_instance_free(n: int) -> bool:
-    path = f"/tmp/px4_lock-{n}"
+    path = CLAIM_DIR / f"px4_lock-{n}"
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     except OSError:
@@ -281,6 +317,35 @@ def _px4_instance_free(n: int) -> bool:
         return False
     finally:
         os.close(fd)
+
+
+def claim_px4_instance(first: int, taken: set) -> tuple:
+    """A PX4 instance number N >= first, not in ``taken``, not running (``px4_lock-N`` free) and not claimed.
+
+    PX4 takes its own lock only once it runs, so between our probe and its
+    start another fwformation run could pick the same N; the claim file
+    ``fwformation-px4-N.lock`` (see :func:`claim_file`) closes that gap.
+
+    Returns
+    -------
+    (int, int)
+        N and the claim's descriptor (close it when the instance stops).
+
+    Raises
+    ------
+    LookupError
+        If none of the 100 numbers from ``first`` is free.
+    """
+    for n in range(first, first + 100):
+        if n in taken:
+            continue
+        fd = claim_file(f"fwformation-px4-{n}.lock")
+        if fd is None:
+            continue
+        if _px4_instance_free(n):
+            return n, fd
+        os.close(fd)
+    raise LookupError("no free PX4 instance number (/tmp/px4_lock-N all held)")
 
 
 _libc = None
@@ -401,13 +466,11 @@ class _PX4(_Instance):
     def start(self) -> None:
         f = self.fleet
         self.base = _claim_block(tcp=(), udp=(0, 1))
-        for n in range(f.px4_first_instance, f.px4_first_instance + 100):
-            if n not in f.px4_taken and _px4_instance_free(n):
-                self.px4_n = n
-                f.px4_taken.add(n)
-                break
-        else:
-            raise SitlFault(self.agent, "start", "no free PX4 instance number (/tmp/px4_lock-N all held)")
+        try:
+            self.px4_n, self._px4_claim = claim_px4_instance(f.px4_first_instance, f.px4_taken)
+        except LookupError as exc:
+            raise SitlFault(self.agent, "start", str(exc)) from None
+        f.px4_taken.add(self.px4_n)
         self.url = LinkUrl("udpin", "127.0.0.1", self.base + 1)
         # our end listens before PX4 starts sending
         self.conn = mavutil.mavlink_connection(str(self.url), source_system=self.sysid, source_component=COMPONENT_ID)
@@ -446,6 +509,10 @@ class _PX4(_Instance):
     def stop(self) -> None:
         super().stop()
         self.fleet.px4_taken.discard(getattr(self, "px4_n", None))
+        claim = getattr(self, "_px4_claim", None)
+        if claim is not None:  # PX4 is gone: the number is free for other runs again
+            os.close(claim)
+            self._px4_claim = None
         try:
             (self.workdir / "dataman").unlink()  # PX4's 7.9 MB mission store, of no use afterwards
         except OSError:
