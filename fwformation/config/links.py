@@ -273,7 +273,11 @@ class LinkSchedule:
     eoff : array (N,) int
         Each agent's first edge (-1 for the root).
     recv : array (K + 1, E) int
-        The send step of the newest message edge ``e`` has received by step ``k``.
+        The send step of the newest message edge ``e`` has received by step ``k`` (a view of
+        ``table``'s first E columns).
+    table : array (K + 1, E + 1) int
+        What the loop's kernels read: ``recv``, and in column E 1 at the steps some edge sends a
+        message (the only steps whose broadcasts a view can ever use), else 0.
     down : array (K + 1, N) bool
         The agent flies its fallback at step ``k`` (some parent's data older than the timeout).
     msg_off : array (E + 1,) int
@@ -296,6 +300,7 @@ class LinkSchedule:
     history: int
     dt_s: float
     timeout_s: float
+    table: np.ndarray | None = None
 
     def age_s(self, rows: int | None = None) -> np.ndarray:
         """(T, E) data age of every edge at every step, s."""
@@ -362,14 +367,19 @@ def link_schedule(spec: LinksSpec, dag, dt: float, n_steps: int, seed: int) -> L
     msg_arr = np.zeros(int(msg_off[-1]), dtype=np.int64)
     recv_t = np.empty((E, K + 1), dtype=np.int64)  # per edge contiguous, then one blocked transpose
     history = _schedule(prm, out_off, outages, u, float(dt), K, msg_off, msg_send, msg_arr, recv_t)
-    recv = np.ascontiguousarray(recv_t.T)  # (K + 1, E): the loop reads one row per step
+    table = np.empty((K + 1, E + 1), dtype=np.int64)  # the loop reads one row per step
+    table[:, :E] = recv_t.T
+    table[:, E] = 0
+    table[msg_send[msg_send <= K], E] = 1  # the steps some edge sends at (step 0 always: every edge's first message)
+    table[0, E] = 1
+    recv = table[:, :E]
     down = np.zeros((K + 1, dag.n), dtype=np.bool_)
     if E:
         late = (np.arange(K + 1)[:, None] - recv) * dt > spec.timeout_s + 1e-9
         first = eoff[eoff >= 0]  # every follower's edges are contiguous, in agent order
         down[:, edges[first, 0]] = np.logical_or.reduceat(late, first, axis=1)
     return LinkSchedule(edges, eoff, recv, down, msg_off, msg_send, msg_arr, int(history), float(dt),
-                        float(spec.timeout_s))
+                        float(spec.timeout_s), table)
 
 
 @njit(cache=True)

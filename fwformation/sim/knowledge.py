@@ -395,7 +395,7 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
      attN, sensed, g_seen, est, last_cmd, dagi, dagf) = kt
     n = g.shape[0]
     links = ki[_KI_LINKS] != 0
-    if links:
+    if links and recv[k, edges.shape[0]] != 0:  # only a step some edge sends at: no view reads another
         h = k % ki[_KI_H]
         for i in range(n):
             for a in range(3):
@@ -404,9 +404,12 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
                 hist[h, i, 9 + a] = gs[i, a, 3]
             for c in range(6):
                 hist[h, i, 12 + c] = src[i, c]
+    # the last command, read only by a follower entering its fallback at the next step (the schedule knows)
+    nxt = links and k < down.shape[0] - 1
     for i in range(n):
-        for c in range(6):
-            last_cmd[i, c] = cmd[i, c]
+        if nxt and down[k + 1, i]:
+            for c in range(6):
+                last_cmd[i, c] = cmd[i, c]
         est[_EST_PE_SEEN, k, i] = pe[i]
         est[_EST_AE_SEEN, k, i] = ae[i]
         d0, d1, d2 = gs[i, 0, 3] - g[i, 0, 3], gs[i, 1, 3] - g[i, 1, 3], gs[i, 2, 3] - g[i, 2, 3]
@@ -551,7 +554,7 @@ class Knowledge:
             E = len(sch.edges)
             ki[_KI_LINKS], ki[_KI_E], ki[_KI_H] = 1, E, sch.history
             ki[_KI_FALLBACK] = {"hold": 1, "level": 2}[self.links.fallback]
-            recv, edges, eoff, down = sch.recv, sch.edges, sch.eoff, sch.down
+            recv, edges, eoff, down = sch.table, sch.edges, sch.eoff, sch.down
             hist = np.zeros((sch.history, n, 18))
             pv = np.zeros((E, 19))
             pstep = np.zeros((E, 12))
