@@ -374,12 +374,19 @@ def link_schedule(spec: LinksSpec, dag, dt: float, n_steps: int, seed: int) -> L
     table[0, E] = 1
     recv = table[:, :E]
     down = np.zeros((K + 1, dag.n), dtype=np.bool_)
-    if E:
-        late = (np.arange(K + 1)[:, None] - recv) * dt > spec.timeout_s + 1e-9
-        first = eoff[eoff >= 0]  # every follower's edges are contiguous, in agent order
-        down[:, edges[first, 0]] = np.logical_or.reduceat(late, first, axis=1)
+    _down(table, edges, float(dt), float(spec.timeout_s) + 1e-9, down)
     return LinkSchedule(edges, eoff, recv, down, msg_off, msg_send, msg_arr, int(history), float(dt),
                         float(spec.timeout_s), table)
+
+
+@njit(cache=True)
+def _down(table, edges, dt, limit_s, down):
+    """``down[k, f]``: some parent's data older than ``limit_s`` at step ``k`` (``(k - recv) dt``)."""
+    E = edges.shape[0]
+    for k in range(table.shape[0]):
+        for e in range(E):
+            if (k - table[k, e]) * dt > limit_s:
+                down[k, edges[e, 0]] = True
 
 
 @njit(cache=True)

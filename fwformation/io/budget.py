@@ -6,8 +6,10 @@ the numbers) unless the limit is raised: ``--max-output`` (default
 ``--max-memory`` (default :data:`DEFAULT_MAX_MEMORY`, what the streaming
 recording keeps: 8 bytes per (step, agent) of position error for the
 second-half RMS, its chunk buffers, the bounded copy for the figures and
-the 6-DOF aircraft). ``fwformation sweep`` checks the memory of its longest
-run. The estimates are within about 10 % for the bundled scenarios (the CSV
+the 6-DOF aircraft; with ``links`` or ``sensors`` also :func:`knowledge_bytes`:
+the link schedule of the whole run, drawn before it, and the recording block of
+the links' and estimators' columns, one chunk). ``fwformation sweep`` checks the
+memory of its longest run. The estimates are within about 10 % for the bundled scenarios (the CSV
 has 12 to 13 bytes per number); a free-space shortfall on the output's file
 system is only warned about: a disk that fills during the run ends it with
 every row that fit (exit 3).
@@ -22,7 +24,8 @@ from dataclasses import dataclass, field
 
 from fwformation.errors import InputError
 
-__all__ = ["DEFAULT_MAX_OUTPUT", "DEFAULT_MAX_MEMORY", "parse_size", "format_size", "RunEstimate", "estimate_run"]
+__all__ = ["DEFAULT_MAX_OUTPUT", "DEFAULT_MAX_MEMORY", "parse_size", "format_size", "RunEstimate", "estimate_run",
+           "knowledge_columns", "knowledge_bytes"]
 
 DEFAULT_MAX_OUTPUT = 10 * 10**9
 DEFAULT_MAX_MEMORY = 2 * 10**9
@@ -69,6 +72,61 @@ class RunEstimate:
         return "; ".join(f"{what} {format_size(b)}" for what, b in self.parts)
 
 
+def knowledge_columns(scn) -> int:
+    """The CSV columns a run's links and estimators add (:mod:`fwformation.sim.knowledge`): each
+    parent's data age and ``link_down`` with links, the estimates' two errors with sensors, the
+    perceived slot errors with either; 0 without both."""
+    if scn.links is None and scn.sensors is None:
+        return 0
+    cols = 2
+    if scn.links is not None:
+        cols += max(1, max(len(p) for p in scn.dag.parents)) + 1
+    if scn.sensors is not None:
+        cols += 2
+    return cols
+
+
+def knowledge_bytes(scn, chunk_steps: int) -> float:
+    """Peak memory of a run's links and estimators (:class:`fwformation.sim.knowledge.Knowledge`), bytes.
+
+    Parameters
+    ----------
+    scn : Scenario
+    chunk_steps : int
+        Steps per chunk of the recording (its recording block is a ring of them).
+
+    Returns
+    -------
+    float
+        The link schedule, drawn for the whole run before it starts: every step's newest message of
+        every edge (8 bytes per (step, edge), twice while it is built), the fallback flags (1 per
+        (step, agent)), every message's send and delivery step (16 bytes) and its three uniform
+        deviates while drawn (24); the message ring, the views; the GNSS filter's gains and fix
+        times (128 bytes a fix); the recording block (4 planes of ``chunk_steps`` x N) and a chunk of
+        the link columns as handed over. 0 without links and sensors.
+    """
+    if scn.links is None and scn.sensors is None:
+        return 0.0
+    n, steps, dt = scn.dag.n, scn.n_steps + 1, scn.dt_s
+    E = sum(len(p) for p in scn.dag.parents)
+    M = max(1, max(len(p) for p in scn.dag.parents))
+    C = max(1, min(steps, int(chunk_steps)))
+    total = 4.0 * 8 * C * n
+    if scn.links is not None:
+        msgs = 0.0
+        ring = 2
+        for prm in scn.links.edges:
+            rate = prm.rate_hz if prm.rate_hz is not None else 1.0 / dt
+            msgs += steps * dt * rate + 1
+            ring = max(ring, math.ceil((prm.latency_s + prm.jitter_s) / dt) + 2)
+        total += 2 * 8.0 * steps * (E + 1) + steps * n + msgs * (16 + 24)
+        total += 8.0 * ring * n * 18 + 8.0 * E * 32 + 8.0 * (M + 1) * C * n
+    if scn.sensors is not None and scn.sensors.gnss is not None:
+        fixes = steps * dt * scn.sensors.gnss.rate_hz + 1
+        total += 128.0 * fixes + 8.0 * n * 40
+    return total
+
+
 def estimate_run(scn, extra_columns: dict, acmi_rate_hz: float | None = None, plots: bool = True,
                  thin_budget: int = 250_000, chunk_rows: int = 16384) -> RunEstimate:
     """The files and memory of a run, estimated before it starts.
@@ -96,7 +154,11 @@ def estimate_run(scn, extra_columns: dict, acmi_rate_hz: float | None = None, pl
     id_len = sum(len(a.id) for a in scn.agents) / max(n, 1)
     t_len = len(f"{scn.duration_s:.6f}")
     est = RunEstimate()
+    know = knowledge_columns(scn)
+    if know:  # the links' and estimators' columns, on every backend's CSV, and their arrays
+        est.memory += knowledge_bytes(scn, chunk_rows // max(n, 1))
     for name, extra in extra_columns.items():
+        extra += know
         per_row = t_len + 1 + id_len + 1 + (_BASE_COLUMNS + extra) * _BYTES_PER_NUMBER
         size = rows * per_row
         est.parts.append((f"{name}.csv ({rows:.3g} rows of ~{per_row:.0f} bytes)", size))

@@ -406,15 +406,16 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
                 hist[h, i, 12 + c] = src[i, c]
     # the last command, read only by a follower entering its fallback at the next step (the schedule knows)
     nxt = links and k < down.shape[0] - 1
+    r = k % est.shape[1]  # the recording block is the recorder's chunk: a ring of its rows
     for i in range(n):
         if nxt and down[k + 1, i]:
             for c in range(6):
                 last_cmd[i, c] = cmd[i, c]
-        est[_EST_PE_SEEN, k, i] = pe[i]
-        est[_EST_AE_SEEN, k, i] = ae[i]
+        est[_EST_PE_SEEN, r, i] = pe[i]
+        est[_EST_AE_SEEN, r, i] = ae[i]
         d0, d1, d2 = gs[i, 0, 3] - g[i, 0, 3], gs[i, 1, 3] - g[i, 1, 3], gs[i, 2, 3] - g[i, 2, 3]
-        est[_EST_POS, k, i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        est[_EST_ATT, k, i] = attN[i, 9] if ki[_KI_ATT] != 0 and sensed[i] else 0.0
+        est[_EST_POS, r, i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        est[_EST_ATT, r, i] = attN[i, 9] if ki[_KI_ATT] != 0 and sensed[i] else 0.0
     # the slot errors against the true states
     root = ki[_KI_ROOT]
     I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -482,6 +483,21 @@ def inner_loop_inputs(raw, R_path, c_v, c_euler, flown, kt, raw_m, Rp_m):
             for a in range(3):
                 for b in range(3):
                     Rp_m[j, a, b] = Rp[3 * a + b]
+
+
+@njit(cache=True)
+def _ages(table, edges, down_b, start, rows, dt, ages, down):
+    """The recorded link columns of steps ``start .. rows-1``: ``ages[j]`` (rows - start, N) the age of each
+    agent's parent ``j`` data, s (NaN: no such parent), ``down`` the fallback flag as 0/1."""
+    for q in range(rows - start):
+        k = start + q
+        for j in range(ages.shape[0]):
+            for i in range(ages.shape[2]):
+                ages[j, q, i] = np.nan
+        for e in range(edges.shape[0]):
+            ages[edges[e, 2], q, edges[e, 0]] = (k - table[k, e]) * dt
+        for i in range(down.shape[1]):
+            down[q, i] = 1.0 if down_b[k, i] else 0.0
 
 
 # ------------------------------------------------------------------ the run's arrays
@@ -593,13 +609,26 @@ class Knowledge:
                 ki[_KI_ATT] = 1
                 kf[_KF_SIG_ATT] = sp.attitude.sigma_rad
                 kf[_KF_ATT_PER] = 1.0 / (sp.attitude.rate_hz * dt)
-        # the recording block, one (K + 1, N) plane per column (recorded as views, no copies)
-        self.est = np.empty((len(KNOWLEDGE_COLUMNS), K + 1, n))
+        # the recording block, one (C, N) plane per column (recorded as views, no copies): the whole run
+        # (C = K + 1) until :meth:`chunk` makes it the streaming recorder's chunk, a ring of C steps
+        self.est = np.zeros((len(KNOWLEDGE_COLUMNS), K + 1, n))
+        self._sq = np.zeros((2, n))  # the sums of the squared estimate errors of the steps handed over
+        self._sq_rows = 0
         self._before = self._after = None
         self._arrays = (ki, kf, recv, edges, eoff, down, hist, pv, pstep, pv_s, hold, kfx, prev, pend, samp, gains,
                         sig, rng, attN, self.sensed, g_seen, self.est, np.zeros((n, 6)), dagi, dagf)
 
     # ------------------------------------------------------------ the loop's side
+    def chunk(self, rows: int) -> None:
+        """Keep the recording block as a ring of ``rows`` steps (a streaming recorder's chunk: it hands
+        steps ``j rows .. (j + 1) rows - 1`` over before the kernels write step ``(j + 1) rows``); call it
+        before the run's first step. ``rows`` >= K + 1 keeps the whole run."""
+        rows = int(min(max(1, rows), self.K + 1))
+        if rows != self.est.shape[1]:
+            self.est = np.zeros((len(KNOWLEDGE_COLUMNS), rows, self.n))
+            self._arrays = self._arrays[:21] + (self.est,) + self._arrays[22:]
+            self._before = self._after = None
+
     def arrays(self) -> tuple:
         """The kernels' tuple (what :func:`know_before` and :func:`know_after` take)."""
         return self._arrays
@@ -638,16 +667,23 @@ class Knowledge:
         m = rows - start
         if self.schedule is not None:
             sch = self.schedule
-            ks = np.arange(start, rows)[:, None]
+            ages = np.empty((self.M, m, n))
+            down = np.empty((m, n))
+            _ages(sch.table, sch.edges, sch.down, start, rows, self.dt, ages, down)
             for j in range(self.M):
-                col = np.full((m, n), np.nan)
-                sel = np.flatnonzero(sch.edges[:, 2] == j)
-                col[:, sch.edges[sel, 0]] = (ks - sch.recv[start:rows, sel]) * self.dt
-                out[f"parent{j + 1}_age_s"] = col
-            out["link_down"] = sch.down[start:rows].astype(float)
+                out[f"parent{j + 1}_age_s"] = ages[j]
+            out["link_down"] = down
+        C = self.est.shape[1]
+        a = start % C
+        if a + m > C:
+            raise ValueError(f"steps {start}..{rows - 1} are not one chunk of the recording block ({C} steps)")
         names = KNOWLEDGE_COLUMNS if self.sensors is not None else KNOWLEDGE_COLUMNS[2:]
         for name in names:
-            out[name] = self.est[KNOWLEDGE_COLUMNS.index(name), start:rows]
+            out[name] = self.est[KNOWLEDGE_COLUMNS.index(name), a:a + m]
+        if self.sensors is not None and start == self._sq_rows and m > 0:  # each step once, for the summary
+            e = self.est[:2, a:a + m]
+            self._sq += np.sum(e * e, axis=1)
+            self._sq_rows = rows
         return out
 
     def summary(self, rows: int) -> dict:
@@ -664,9 +700,16 @@ class Knowledge:
                                for k in range(self.n) if self.scn.dag.parents[k]},
             }
         if self.sensors is not None and rows:
-            e = self.est[:, :rows]
-            est = {"agents": {ids[k]: {"est_pos_err_rms_m": float(np.sqrt(np.mean(e[_EST_POS, :, k] ** 2))),
-                                       "est_att_err_rms_deg": float(np.degrees(np.sqrt(np.mean(e[_EST_ATT, :, k] ** 2))))}
+            if rows <= self.est.shape[1]:  # the block holds every step
+                e = self.est[:, :rows]
+                pos = [np.sqrt(np.mean(e[_EST_POS, :, k] ** 2)) for k in range(self.n)]
+                att = [np.sqrt(np.mean(e[_EST_ATT, :, k] ** 2)) for k in range(self.n)]
+            else:  # a ring: the sums of the chunks handed over (the same to rounding, ~1e-16 relative)
+                if self._sq_rows < rows:
+                    raise ValueError(f"the summary of {rows} steps needs them handed over first ({self._sq_rows} were)")
+                pos, att = np.sqrt(self._sq[0] / self._sq_rows), np.sqrt(self._sq[1] / self._sq_rows)
+            est = {"agents": {ids[k]: {"est_pos_err_rms_m": float(pos[k]),
+                                       "est_att_err_rms_deg": float(np.degrees(att[k]))}
                               for k in range(self.n)}}
             if self.design is not None:
                 ks = np.arange(rows // 2, rows)

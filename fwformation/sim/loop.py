@@ -221,6 +221,7 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
             if scn.links is not None or scn.sensors is not None:
                 know = _knowledge(scn, backend, state, xis.at(0))
                 rec.allocate(scn, backend.name, names, (tuple(know.columns(0)), know.columns))
+                know.chunk(rec.C)  # its recording block streamed with the recorder's chunks
             else:
                 rec.allocate(scn, backend.name, names)
             g_all, cmd_all, act_all, pe_all, ae_all, block = rec.buffers

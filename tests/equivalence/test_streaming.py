@@ -104,3 +104,36 @@ def test_jsbsim_lane_streaming_is_the_in_memory_recording(tmp_path):
     assert used == [True, True, True], "the fast lane was not taken"
     assert whole.status == "ok" and whole.n_rows == 151
     assert whole.extras and "airspeed_mps" in whole.extras  # the lane's extra block, streamed too
+
+
+_LINKS = {"rate_hz": 25, "latency_s": 0.06, "jitter_s": 0.04, "loss": 0.2, "timeout_s": 0.2,
+          "burst_loss": {"p_enter": 0.05, "p_exit": 0.3}}
+_SENSORS = {"gnss": {"rate_hz": 10, "sigma_pos_m": 0.8, "sigma_vel_mps": 0.1, "latency_s": 0.05},
+            "attitude": {"sigma_deg": 0.5, "rate_hz": 25}}
+
+
+@pytest.mark.parametrize("extra", [{"links": _LINKS}, {"sensors": _SENSORS}, {"links": _LINKS, "sensors": _SENSORS}])
+def test_links_and_estimators_stream_with_the_chunks(tmp_path, extra):
+    """The links' and estimators' columns are streamed like the rest (their recording block is the
+    recorder's chunk, a ring), the CSV byte for byte the in-memory one, the summary's RMS to rounding."""
+    import yaml
+
+    from fwformation.config.scenario import parse_scenario
+
+    raw = yaml.safe_load(THREE)
+    raw.update(duration=3.0, **extra)
+    scn = parse_scenario(raw, "three")
+    whole = _compare(scn, KinematicBackend, tmp_path, (5, 64, 10**6))
+    assert whole.status == "ok" and whole.n_rows == 151
+    assert "pos_err_seen_m" in whole.extras
+    ref = whole.knowledge.summary(whole.n_rows)
+    rec, *_ = _streamed(scn, KinematicBackend, tmp_path, 64)
+    n = scn.dag.n
+    assert rec.knowledge.est.shape[1] == 64 // n  # one chunk of steps, not the run
+    got = rec.knowledge.summary(rec.streamed)
+    if "estimates" in ref:
+        for k, v in ref["estimates"]["agents"].items():
+            for name, x in v.items():
+                assert got["estimates"]["agents"][k][name] == pytest.approx(x, rel=1e-12, abs=1e-15)
+    if "links" in ref:
+        assert got["links"] == ref["links"]

@@ -185,3 +185,29 @@ def test_bad_links_input_is_one_line_and_exit_2(tmp_path, capsys, links, where, 
     code, out, err = run_cli(capsys, "check", p)
     assert code == 2
     assert err.count("\n") == 1 and err.startswith(f"error: {p}: {where}: ") and what in err, err
+
+
+@pytest.mark.parametrize("duration, chunk", [(4.0, 10**6), (4.0, 40), (30.0, 16384)])
+def test_the_run_size_estimate_counts_the_links_and_estimators(duration, chunk):
+    """io/budget.py's knowledge terms against the arrays a run really holds: its CSV columns are the
+    recorded ones, and its memory covers every array of the Knowledge and its schedule (by at most
+    a factor 2.5: the estimate includes what is transient while the schedule is drawn)."""
+    from fwformation.io.budget import knowledge_bytes, knowledge_columns
+
+    sensors = {"gnss": {"rate_hz": 10, "sigma_pos_m": 1.0, "sigma_vel_mps": 0.1, "latency_s": 0.05},
+               "attitude": {"sigma_deg": 0.3, "rate_hz": 10}}
+    links = {"rate_hz": 20, "latency_s": 0.1, "jitter_s": 0.02, "loss": 0.05}
+    scn = parse_scenario(_helix(duration=duration, links=links, sensors=sensors), "helix")
+    know = Knowledge(scn)
+    C = chunk // scn.dag.n
+    know.chunk(C)
+    assert knowledge_columns(scn) == len(know.columns(0))
+    sch = know.schedule
+    held = sum(a.nbytes for a in know.arrays() if isinstance(a, np.ndarray))
+    held += sch.down.nbytes + sch.msg_send.nbytes + sch.msg_arrive.nbytes  # (table, the recv view's base, is in arrays())
+    cols = know.columns(min(C, scn.n_steps + 1)).values()
+    handed = sum(c.nbytes for c in cols if c.base is None)  # the link columns; the rest are views of the block
+    est = knowledge_bytes(scn, C)
+    assert held + handed <= est <= 2.5 * (held + handed)
+    plain = parse_scenario(_helix(duration=duration), "helix")
+    assert knowledge_columns(plain) == 0 and knowledge_bytes(plain, C) == 0.0
