@@ -16,8 +16,11 @@ beside the controller step itself (``fastctrl._step`` on the same state):
 * the estimators (filter prediction with the accelerometer's deviates, GNSS
   fixes, the attitude error, the estimated configurations);
 * the links' views (each edge's parent carried to now) and the fallbacks;
-* the broadcast ring and the recording block;
-* the slot errors against the true states (the true virtual parents).
+* the broadcast ring and the recording block (``know_after`` less the next);
+* the slot errors against the true states (the true virtual parents), alone;
+* the loop's two calls per step (``Knowledge.before``/``after`` from Python: the argument
+  conversion and the compiled entry points), whole, on the same state: what they cost beyond
+  their kernels is the Python side.
 """
 
 from __future__ import annotations
@@ -86,21 +89,46 @@ def main(argv=None) -> int:
                 kw._fallbacks(k, ki, kf, down, hold, last_cmd, dagf, g)
             elif which == 4:
                 kw.know_after(k, kt, g, g_seen, gref, cmd, cmd, R_bar, pe, ae)
+            elif which == 5:
+                kw._true_errors(ki, g, gref, R_bar, dagi, dagf, pe, ae)
 
-    names = ["controller step (fastctrl._step, for scale)", "estimators", "links: views", "links: fallbacks",
-             "after: ring, recording, true-state slot errors"]
+    names = ["controller step (formation/kernels._step, for scale)", "estimators", "links: views", "links: fallbacks",
+             "after (know_after): ring, recording, true-state slot errors", "  of which: the true-state slot errors"]
     a = (ctrl.order, ctrl._ia, ctrl._fa, ctrl._cfg, ctrl._cf, ctrl._R_prev, np.zeros((n, 3)))
     out = {}
-    for which in range(5):
+    for which in range(6):
         run(which, fresh(), g, gref, xi, cmd, R_bar, pe, ae, *a, 1)
         best = min(_timed(lambda kt: run(which, kt, g, gref, xi, cmd, R_bar, pe, ae, *a, args.steps), fresh())
                    for _ in range(args.repeats))
         out[names[which]] = best / (args.steps + 1) * 1e6
+    # the loop's own two calls per step, from Python, as simulate makes them
+    from fwformation.formation.controller import ControlOutput
+
+    def calls(kn):
+        gg = g.copy()
+        t0 = time.perf_counter()
+        for k in range(args.steps + 1):
+            gs, _views = kn.before(k, gg)
+            o = ControlOutput(cmd, cmd, np.zeros(n, dtype=bool), pe.copy(), ae.copy(), R_bar, None)
+            kn.after(k, gg, gs, gref[0], cmd, o)
+        return time.perf_counter() - t0
+
+    def fresh_kn():
+        kn = kw.Knowledge(scn)
+        kn.start(g, np.zeros((n, 3)))
+        kn.arrays()[6][:] = ring
+        return kn
+    calls(fresh_kn())
+    best = min(calls(fresh_kn()) for _ in range(args.repeats))
+    whole = best / (args.steps + 1) * 1e6
+    kernels = sum(out[names[w]] for w in (1, 2, 3, 4))
+    out["the loop's two calls, whole (Python + kernels)"] = whole
+    out["  of which the Python side (whole less the kernels)"] = whole - kernels
     E = int(sum(len(p) for p in scn.dag.parents))
     multi = int(sum(len(p) > 1 for p in scn.dag.parents))
     print(f"N = {n} agents, {E} edges, {multi} followers with two parents; fastest of {args.repeats}, us per control step")
     for name, us in out.items():
-        print(f"  {name:<48} {us:8.1f}")
+        print(f"  {name:<62} {us:8.1f}")
     return 0
 
 

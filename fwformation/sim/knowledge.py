@@ -166,15 +166,38 @@ def normal_fill(state, out):
 # ------------------------------------------------------------------ the kernels
 @njit(cache=True, error_model="numpy")
 def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed, g_seen):
-    """Every agent's estimate at step k (see fwformation.config.sensors), written to ``g_seen``."""
+    """Every agent's estimate at step k (see fwformation.config.sensors), written to ``g_seen``.
+
+    What happens this step is decided first from the schedule alone (the fixes to fuse before and
+    after this step's fix is taken, whether one is taken, whether the attitude error is drawn
+    anew); then one pass over the agents does each one's whole step: the prediction, the fusions,
+    the fix, the attitude error, its estimated configuration (each agent's arithmetic, and the order
+    of its random stream, are those of a pass per stage: the agents do not interact)."""
     n = g.shape[0]
     dt = kf[_KF_DT]
     gnss, att = ki[_KI_GNSS] != 0, ki[_KI_ATT] != 0
-    if gnss:
-        sdv = kf[_KF_SIG_DV]
-        for i in range(n):
-            if not sensed[i]:
-                continue
+    Q = ki[_KI_Q]
+    f0 = f1 = f2 = t0 = t1 = 0
+    take = False
+    if gnss:  # fuse the fixes due now, take the one of this step, fuse it if it is due now too
+        f0 = f1 = ki[_KI_FUSE]
+        t0 = t1 = ki[_KI_TAKE]
+        while f1 < t0 and samp[f1, 1] <= k:
+            f1 += 1
+        take = t0 < ki[_KI_J] and samp[t0, 0] == k
+        if take:
+            t1 = t0 + 1
+        f2 = f1
+        while f2 < t1 and samp[f2, 1] <= k:
+            f2 += 1
+        ki[_KI_FUSE], ki[_KI_TAKE] = f2, t1
+    draw = att and k >= math.ceil(ki[_KI_ATTJ] * kf[_KF_ATT_PER] - 1e-6)
+    if draw:
+        ki[_KI_ATTJ] += 1
+    sdv, sa = kf[_KF_SIG_DV], kf[_KF_SIG_ATT]
+    for i in range(n):
+        on = sensed[i]
+        if gnss and on:
             if k == 0:  # a fix at t = 0: the initial error drawn from P_0
                 ep = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
                 ev = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
@@ -182,45 +205,34 @@ def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed
                     kfx[i, a] = g[i, a, 3] + ep[a]
                     kfx[i, 3 + a] = prev[i, 3 + a] + ev[a]
                     prev[i, a] = g[i, a, 3]
-                continue
-            n3 = _normal3(rng, i, sdv, sdv, sdv)
-            for a in range(3):
-                v = (g[i, a, 3] - prev[i, a]) / dt  # the step's mean velocity
-                kfx[i, 3 + a] += v - prev[i, 3 + a] + n3[a]  # the accelerometer's increment
-                kfx[i, a] += dt * kfx[i, 3 + a]
-                prev[i, a] = g[i, a, 3]
-                prev[i, 3 + a] = v
-        # GNSS fixes: fuse those due now, take the one of this step, fuse it if it is due now too
-        for rnd in range(2):
-            while ki[_KI_FUSE] < ki[_KI_TAKE] and samp[ki[_KI_FUSE], 1] <= k:
-                _fuse(k, ki[_KI_FUSE], ki, kf, kfx, pend, samp, gains, sensed)
-                ki[_KI_FUSE] += 1
-            if rnd == 0 and ki[_KI_TAKE] < ki[_KI_J] and samp[ki[_KI_TAKE], 0] == k:
-                q = ki[_KI_TAKE] % ki[_KI_Q]
-                for i in range(n):
-                    if not sensed[i]:
-                        continue
-                    for c in range(6):
-                        pend[i, q, c] = kfx[i, c]  # the estimate at the fix's time of validity
-                    np_ = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
-                    nv = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
-                    for a in range(3):
-                        pend[i, q, 6 + a] = g[i, a, 3] + np_[a]
-                        pend[i, q, 9 + a] = prev[i, 3 + a] + nv[a]
-                ki[_KI_TAKE] += 1
-    if att and k >= math.ceil(ki[_KI_ATTJ] * kf[_KF_ATT_PER] - 1e-6):
-        sa = kf[_KF_SIG_ATT]
-        for i in range(n):
-            if not sensed[i]:
-                continue
+            else:
+                n3 = _normal3(rng, i, sdv, sdv, sdv)
+                for a in range(3):
+                    v = (g[i, a, 3] - prev[i, a]) / dt  # the step's mean velocity
+                    kfx[i, 3 + a] += v - prev[i, 3 + a] + n3[a]  # the accelerometer's increment
+                    kfx[i, a] += dt * kfx[i, 3 + a]
+                    prev[i, a] = g[i, a, 3]
+                    prev[i, 3 + a] = v
+            for j in range(f0, f1):
+                _fuse(i, k, j, t0, Q, dt, kfx, pend, samp, gains)
+            if take:
+                q = t0 % Q
+                for c in range(6):
+                    pend[i, q, c] = kfx[i, c]  # the estimate at the fix's time of validity
+                np_ = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
+                nv = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
+                for a in range(3):
+                    pend[i, q, 6 + a] = g[i, a, 3] + np_[a]
+                    pend[i, q, 9 + a] = prev[i, 3 + a] + nv[a]
+            for j in range(f1, f2):
+                _fuse(i, k, j, t1, Q, dt, kfx, pend, samp, gains)
+        if draw and on:
             w = _normal3(rng, i, sa, sa, sa)
             R, _p = _se3_exp(w, (0.0, 0.0, 0.0))
             for c in range(9):
                 attN[i, c] = R[c]
             attN[i, 9] = _norm(w)
-        ki[_KI_ATTJ] += 1
-    for i in range(n):
-        if att and sensed[i]:
+        if att and on:
             R = _mm((g[i, 0, 0], g[i, 0, 1], g[i, 0, 2], g[i, 1, 0], g[i, 1, 1], g[i, 1, 2],
                      g[i, 2, 0], g[i, 2, 1], g[i, 2, 2]),
                     (attN[i, 0], attN[i, 1], attN[i, 2], attN[i, 3], attN[i, 4], attN[i, 5],
@@ -233,32 +245,29 @@ def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed
                 for b in range(3):
                     g_seen[i, a, b] = g[i, a, b]
         for a in range(3):
-            g_seen[i, a, 3] = kfx[i, a] if gnss and sensed[i] else g[i, a, 3]
+            g_seen[i, a, 3] = kfx[i, a] if gnss and on else g[i, a, 3]
             g_seen[i, 3, a] = 0.0
         g_seen[i, 3, 3] = 1.0
 
 
-@njit(cache=True, error_model="numpy")
-def _fuse(k, j, ki, kf, kfx, pend, samp, gains, sensed):
-    """Fuse fix ``j`` (taken at ``s``) at step ``k``: the innovation against the estimate at ``s``, the
-    correction carried to now and into the fixes still waiting (taken after ``s``)."""
-    dt = kf[_KF_DT]
+@njit(cache=True, error_model="numpy", inline="always")
+def _fuse(i, k, j, taken, Q, dt, kfx, pend, samp, gains):
+    """Fuse fix ``j`` (taken at ``s``) into agent ``i``'s filter at step ``k``: the innovation against
+    the estimate at ``s``, the correction carried to now and into the fixes still waiting (those taken
+    after ``s``, up to ``taken``)."""
     s = samp[j, 0]
-    q = j % ki[_KI_Q]
-    for i in range(kfx.shape[0]):
-        if not sensed[i]:
-            continue
-        for a in range(3):
-            nu_p = pend[i, q, 6 + a] - pend[i, q, a]
-            nu_v = pend[i, q, 9 + a] - pend[i, q, 3 + a]
-            dp = gains[j, a, 0] * nu_p + gains[j, a, 1] * nu_v
-            dv = gains[j, a, 2] * nu_p + gains[j, a, 3] * nu_v
-            kfx[i, a] += dp + (k - s) * dt * dv
-            kfx[i, 3 + a] += dv
-            for jj in range(j + 1, ki[_KI_TAKE]):
-                qq = jj % ki[_KI_Q]
-                pend[i, qq, a] += dp + (samp[jj, 0] - s) * dt * dv
-                pend[i, qq, 3 + a] += dv
+    q = j % Q
+    for a in range(3):
+        nu_p = pend[i, q, 6 + a] - pend[i, q, a]
+        nu_v = pend[i, q, 9 + a] - pend[i, q, 3 + a]
+        dp = gains[j, a, 0] * nu_p + gains[j, a, 1] * nu_v
+        dv = gains[j, a, 2] * nu_p + gains[j, a, 3] * nu_v
+        kfx[i, a] += dp + (k - s) * dt * dv
+        kfx[i, 3 + a] += dv
+        for jj in range(j + 1, taken):
+            qq = jj % Q
+            pend[i, qq, a] += dp + (samp[jj, 0] - s) * dt * dv
+            pend[i, qq, 3 + a] += dv
 
 
 @njit(cache=True, error_model="numpy")
@@ -416,7 +425,15 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
         d0, d1, d2 = gs[i, 0, 3] - g[i, 0, 3], gs[i, 1, 3] - g[i, 1, 3], gs[i, 2, 3] - g[i, 2, 3]
         est[_EST_POS, r, i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         est[_EST_ATT, r, i] = attN[i, 9] if ki[_KI_ATT] != 0 and sensed[i] else 0.0
-    # the slot errors against the true states
+    _true_errors(ki, g, g_ref, R_bar, dagi, dagf, pe, ae)
+
+
+@njit(cache=True, error_model="numpy")
+def _true_errors(ki, g, g_ref, R_bar, dagi, dagf, pe, ae):
+    """``pe``, ``ae`` (N,): the slot errors against the true states ``g`` (the root against the
+    reference, each follower against the true virtual parent of its true parents), with the slot
+    attitudes ``R_bar`` the controller computed."""
+    n = g.shape[0]
     root = ki[_KI_ROOT]
     I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     for i in range(n):
