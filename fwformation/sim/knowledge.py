@@ -568,15 +568,17 @@ class Knowledge:
         ki[_KI_K], ki[_KI_M], ki[_KI_ROOT], ki[_KI_ACTIVE] = K, M, dag.root, 1
         kf[_KF_DT], kf[_KF_KP] = dt, scn.controller.kp
         # the DAG and the limits, for the true errors and the level fallback
-        dagi = np.zeros((n, 1 + M), dtype=np.int64)
-        dagf = np.zeros((n, 6 + max(1, M - 1)))
+        W = max(1, M - 1)
+        rows_i, rows_f = [], []  # built as lists, one array each (a numpy row assignment per agent costs ~1 us)
         for k, (par, a) in enumerate(zip(dag.parents, scn.agents)):
-            dagi[k, 0] = len(par)
-            dagi[k, 1:1 + len(par)] = par
-            dagf[k, 0:3] = a.offset_m
+            rows_i.append([len(par), *par] + [0] * (M - len(par)))
             lim = scn.limits_of(k)
-            dagf[k, 3:6] = (lim.alpha_radps, lim.v_min_mps, lim.v_max_mps) if lim else (np.inf, -np.inf, np.inf)
-            dagf[k, 6:6 + len(a.weights)] = a.weights
+            w = [float(x) for x in a.weights]
+            rows_f.append([*(float(x) for x in a.offset_m),
+                           *((lim.alpha_radps, lim.v_min_mps, lim.v_max_mps) if lim else (np.inf, -np.inf, np.inf)),
+                           *w] + [0.0] * (W - len(w)))
+        dagi = np.array(rows_i, dtype=np.int64).reshape(n, 1 + M)
+        dagf = np.array(rows_f, dtype=np.float64).reshape(n, 6 + W)
         # links
         d = _dummy_arrays()
         self.schedule = None
