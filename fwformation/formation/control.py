@@ -25,6 +25,12 @@ twist), the virtual leader ``g_C = g_L g_bar(t)`` moves with
 ``xi_C = Ad_{g_bar^-1} xi_L + xi_bar``, ``xi_bar = (g_bar^-1 d g_bar/dt)^vee``;
 the paper's virtual-leader velocity ``xi_C = Ad_{g_bar^-1} xi_L`` leaves ``xi_bar`` out. Pass ``xi_bar`` to
 :func:`rti_control` to feed it forward (it enters as ``Ad_{g_CF^-1} xi_bar``).
+
+One source: :func:`standard_velocity`, :func:`additional_angular_velocity`, :func:`rti_control`
+and :func:`saturate` are batched wrappers over the scalar kernels of
+:mod:`fwformation.formation.laws` (the compiled controller step calls the same kernels);
+:func:`rotation_z`, :func:`rotation_y` and :func:`paper_rotation_y` build the paper's rotations
+of eqs. (46)-(48) as matrices, the independent definitions the tests check the kernels against.
 """
 
 from __future__ import annotations
@@ -32,8 +38,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from fwformation.geometry.lie import adjoint, check_matrices, check_vectors, se3_inv, se3_log
+from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
+from fwformation.formation import laws
+from fwformation.geometry.lie import check_matrices, check_vectors
 
 __all__ = [
     "Limits",
@@ -47,8 +56,59 @@ __all__ = [
 ]
 
 
-def _mv(M, x):
-    return np.einsum("...ij,...j->...i", M, x)
+def _flat(a, shape, tail):
+    """``a`` broadcast to ``shape + tail``, as a C-contiguous float64 (m, *tail) array."""
+    b = np.broadcast_to(np.asarray(a, dtype=np.float64), shape + tail)
+    return np.ascontiguousarray(b).reshape((-1,) + tail)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _r9(R, i):
+    return (R[i, 0, 0], R[i, 0, 1], R[i, 0, 2], R[i, 1, 0], R[i, 1, 1], R[i, 1, 2], R[i, 2, 0], R[i, 2, 1], R[i, 2, 2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _p3(g, i):
+    return (g[i, 0, 3], g[i, 1, 3], g[i, 2, 3])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _v3(x, i, o):
+    return (x[i, o], x[i, o + 1], x[i, o + 2])
+
+
+@njit(cache=True, error_model="numpy")
+def _rti_all(gL, xiL, gF, gb, kp, ka, xib, use_xibar, nonholonomic, out):
+    """Eq. (43) (``nonholonomic`` false) or Theorem 3 unsaturated (true) for every row."""
+    for i in range(out.shape[0]):
+        Ow, Lv, _p, _x = laws.standard_velocity(_r9(gL, i), _p3(gL, i), _v3(xiL, i, 0), _v3(xiL, i, 3),
+                                                _r9(gF, i), _p3(gF, i), _r9(gb, i), _p3(gb, i), kp[i],
+                                                _v3(xib, i, 0), _v3(xib, i, 3), use_xibar)
+        if nonholonomic:
+            w, vx = laws.nonholonomic(Ow, Lv, ka[i])
+            out[i, 0], out[i, 1], out[i, 2] = w
+            out[i, 3], out[i, 4], out[i, 5] = vx, 0.0, 0.0
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = Ow
+            out[i, 3], out[i, 4], out[i, 5] = Lv
+
+
+def _rti(g_L, xi_L, g_F, g_bar, k_p, k_a, xi_bar, nonholonomic):
+    g_L = check_matrices(g_L, 4, "g_L")
+    g_F = check_matrices(g_F, 4, "g_F")
+    g_bar = check_matrices(g_bar, 4, "g_bar")
+    xi_L = check_vectors(xi_L, 6, "xi_L")
+    parts = [g_L.shape[:-2], g_F.shape[:-2], g_bar.shape[:-2], xi_L.shape[:-1], np.shape(k_p), np.shape(k_a)]
+    if xi_bar is not None:
+        xi_bar = check_vectors(xi_bar, 6, "xi_bar")
+        parts.append(xi_bar.shape[:-1])
+    shape = np.broadcast_shapes(*parts)
+    out = np.empty((int(np.prod(shape, dtype=np.int64)), 6))
+    xib = _flat(xi_bar, shape, (6,)) if xi_bar is not None else np.zeros((1, 6))
+    _rti_all(_flat(g_L, shape, (4, 4)), _flat(xi_L, shape, (6,)), _flat(g_F, shape, (4, 4)),
+             _flat(g_bar, shape, (4, 4)), _flat(k_p, shape, ()), _flat(k_a, shape, ()),
+             xib, xi_bar is not None, nonholonomic, out)
+    return out.reshape(shape + (6,))
 
 
 def standard_velocity(g_L, xi_L, g_F, g_bar, k_p, xi_bar=None) -> np.ndarray:
@@ -64,17 +124,13 @@ def standard_velocity(g_L, xi_L, g_F, g_bar, k_p, xi_bar=None) -> np.ndarray:
     xi_bar : array, shape (..., 6), optional
         The slot's own body twist ``(g_bar^-1 d g_bar/dt)^vee`` (P-RTI feed-forward).
     """
-    g_L = check_matrices(g_L, 4, "g_L")
-    g_F = check_matrices(g_F, 4, "g_F")
-    g_bar = check_matrices(g_bar, 4, "g_bar")
-    xi_L = check_vectors(xi_L, 6, "xi_L")
-    g_LF = se3_inv(g_L) @ g_F
-    g_CF = se3_inv(g_bar) @ g_LF
-    k_p = np.asarray(k_p, dtype=float)[..., None]
-    xi = -k_p * se3_log(g_CF) + _mv(adjoint(se3_inv(g_LF)), xi_L)
-    if xi_bar is not None:
-        xi = xi + _mv(adjoint(se3_inv(g_CF)), check_vectors(xi_bar, 6, "xi_bar"))
-    return xi
+    return _rti(g_L, xi_L, g_F, g_bar, k_p, 0.0, xi_bar, False)
+
+
+@njit(cache=True, error_model="numpy")
+def _omega_ad_all(lam, out):
+    for i in range(lam.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = laws.omega_ad(lam[i, 0], lam[i, 1], lam[i, 2])
 
 
 def additional_angular_velocity(Lambda) -> np.ndarray:
@@ -84,9 +140,8 @@ def additional_angular_velocity(Lambda) -> np.ndarray:
     alone) gives the identity rotation and no correction.
     """
     lam = check_vectors(Lambda, 3, "Lambda")
-    out = np.zeros_like(lam)
-    out[..., 1] = np.arctan2(-lam[..., 2], lam[..., 0])
-    out[..., 2] = np.arctan2(lam[..., 1], lam[..., 0])
+    out = np.empty(lam.shape[:-1] + (3,))
+    _omega_ad_all(_flat(lam, lam.shape[:-1], (3,)), out.reshape(-1, 3))
     return out
 
 
@@ -152,13 +207,7 @@ def rti_control(g_L, xi_L, g_F, g_bar, k_p, k_a, xi_bar=None) -> np.ndarray:
         ``(omega_F, v_F)`` with ``v_F = (Lambda_x, 0, 0)``; not saturated
         (see :func:`saturate`).
     """
-    xi = standard_velocity(g_L, xi_L, g_F, g_bar, k_p, xi_bar)
-    lam = xi[..., 3:]
-    k_a = np.asarray(k_a, dtype=float)[..., None]
-    out = np.zeros_like(xi)
-    out[..., :3] = xi[..., :3] + k_a * additional_angular_velocity(lam)
-    out[..., 3] = lam[..., 0]
-    return out
+    return _rti(g_L, xi_L, g_F, g_bar, k_p, k_a, xi_bar, True)
 
 
 @dataclass(frozen=True)
@@ -190,14 +239,17 @@ def saturate(xi, limits):
         alpha, vmin, vmax = limits.alpha_radps, limits.v_min_mps, limits.v_max_mps
     else:
         alpha, vmin, vmax = limits
-    alpha, vmin, vmax = (np.asarray(a, dtype=float) for a in (alpha, vmin, vmax))
-    w = xi[..., :3]
-    wn = np.linalg.norm(w, axis=-1)
-    over = wn > alpha
-    scale = np.where(over, alpha / np.where(over, wn, 1.0), 1.0)
-    vx = np.clip(xi[..., 3], vmin, vmax)
-    out = np.zeros_like(xi)
-    out[..., :3] = w * scale[..., None]
-    out[..., 3] = vx
-    active = over | (vx != xi[..., 3])
+    shape = np.broadcast_shapes(xi.shape[:-1], np.shape(alpha), np.shape(vmin), np.shape(vmax))
+    out = np.empty(shape + (6,))
+    active = np.empty(shape, dtype=bool)
+    _saturate_all(_flat(xi, shape, (6,)), _flat(alpha, shape, ()), _flat(vmin, shape, ()), _flat(vmax, shape, ()),
+                  out.reshape(-1, 6), active.reshape(-1))
     return out, active
+
+
+@njit(cache=True, error_model="numpy")
+def _saturate_all(xi, alpha, vmin, vmax, out, active):
+    for i in range(xi.shape[0]):
+        w0, w1, w2, v, act = laws.saturate(xi[i, 0], xi[i, 1], xi[i, 2], xi[i, 3], alpha[i], vmin[i], vmax[i])
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = w0, w1, w2, v, 0.0, 0.0
+        active[i] = act

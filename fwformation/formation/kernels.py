@@ -28,6 +28,7 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.errors import SimulationFault
+from fwformation.formation import laws as _laws
 from fwformation.formation.controller import ControlOutput
 
 __all__ = ["FastFormationController", "integrate", "integrate_one"]
@@ -72,42 +73,21 @@ from fwformation.geometry.kernels import (  # noqa: E402
 @njit(cache=True, error_model="numpy")
 def _control(RL, pL, wL, vL, Ri, pi, Rb, pb, kp, ka, wb, vb, use_xibar, alpha, vmin, vmax, k,
              cmd, raw, active, pe, ae):
-    """Theorem 3 and saturation for agent k; writes cmd[k], raw[k], active[k], pe[k], ae[k].
-    ``(wb, vb)`` is the slot's own twist (P-RTI feed-forward), used when ``use_xibar``."""
-    R_LF = _mtm(RL, Ri)  # g_LF = g_L^-1 g_i
-    p_LF = _mtv(RL, _sub(pi, pL))
-    R_CF = _mtm(Rb, R_LF)  # g_CF = g_bar^-1 g_LF
-    p_CF = _mtv(Rb, _sub(p_LF, pb))
-    Xw, Xv = _se3_log(R_CF, p_CF)
-    aw, av = _ad_inv(R_LF, p_LF, wL, vL)
-    Ow = _sub(aw, _scale(kp, Xw))
-    Lv = _sub(av, _scale(kp, Xv))
-    if use_xibar:
-        bw, bv = _ad_inv(R_CF, p_CF, wb, vb)
-        Ow = _add(Ow, bw)
-        Lv = _add(Lv, bv)
-    lx, ly, lz = Lv
-    r0 = Ow[0]
-    r1 = Ow[1] + ka * math.atan2(-lz, lx)
-    r2 = Ow[2] + ka * math.atan2(ly, lx)
+    """Theorem 3 and saturation for agent k (:mod:`fwformation.formation.laws`, the one source);
+    writes cmd[k], raw[k], active[k], pe[k], ae[k]. ``(wb, vb)`` is the slot's own twist (P-RTI
+    feed-forward), used when ``use_xibar``."""
+    Ow, Lv, p_CF, Xw = _laws.standard_velocity(RL, pL, wL, vL, Ri, pi, Rb, pb, kp, wb, vb, use_xibar)
+    (r0, r1, r2), lx = _laws.nonholonomic(Ow, Lv, ka)
     raw[k, 0] = r0
     raw[k, 1] = r1
     raw[k, 2] = r2
     raw[k, 3] = lx
     raw[k, 4] = 0.0
     raw[k, 5] = 0.0
-    wn = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    act = False
-    scale = 1.0
-    if wn > alpha:
-        scale = alpha / wn
-        act = True
-    cmd[k, 0] = r0 * scale
-    cmd[k, 1] = r1 * scale
-    cmd[k, 2] = r2 * scale
-    v = min(max(lx, vmin), vmax)
-    if v != lx:
-        act = True
+    c0, c1, c2, v, act = _laws.saturate(r0, r1, r2, lx, alpha, vmin, vmax)
+    cmd[k, 0] = c0
+    cmd[k, 1] = c1
+    cmd[k, 2] = c2
     cmd[k, 3] = v
     cmd[k, 4] = 0.0
     cmd[k, 5] = 0.0
