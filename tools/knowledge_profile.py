@@ -11,7 +11,7 @@ steps fills the message ring; then each piece replays steps 0 .. steps on a
 fresh copy of the run's arrays (the same deliveries and fixes), inside one
 compiled loop (no dispatcher, no Python), on the run's last state; the
 fastest of ``--repeats`` is reported in microseconds per control step,
-beside the controller step itself (``fastctrl._step`` on the same state):
+beside the controller step itself (``formation.kernels._step`` on the same state):
 
 * the estimators (filter prediction with the accelerometer's deviates, GNSS
   fixes, the attitude error, the estimated configurations);

@@ -244,7 +244,7 @@ def saturate(xi, limits):
     active = np.empty(shape, dtype=bool)
     _saturate_all(_flat(xi, shape, (6,)), _flat(alpha, shape, ()), _flat(vmin, shape, ()), _flat(vmax, shape, ()),
                   out.reshape(-1, 6), active.reshape(-1))
-    return out, active
+    return out, (active[()] if active.ndim == 0 else active)
 
 
 @njit(cache=True, error_model="numpy")

@@ -10,9 +10,12 @@ vectors are 3-tuples, rotations row-major 9-tuples, configurations (R, p)
 pairs, and the 4x4/6x6 products of the reference (inverse, adjoint, the SE(3)
 Jacobians and their coupling block) are applied to vectors in closed form, so
 nothing is allocated per agent and a controller step costs a fraction of a
-microsecond per agent (``tools/bench.py``). The numpy version stays the
-documented API and the reference: ``tests/equivalence/test_fastctrl.py`` checks the two
-agree to 1e-10 on random states and over whole runs.
+microsecond per agent (``tools/bench.py``). Theorem 3 and the saturation are
+the scalar kernels of :mod:`fwformation.formation.laws`, which the numpy API
+(:mod:`fwformation.formation.control`) wraps too; for the rest (the virtual
+parents, Theorem 1) the numpy controller stays the readable reference:
+``tests/equivalence/test_fastctrl.py`` checks the two agree to 1e-10 on random
+states and over whole runs.
 
 Numba compiles on first use and caches the machine code beside this file
 (``cache=True``), so only the first run on a machine pays the compile time.
