@@ -10,9 +10,12 @@ vectors are 3-tuples, rotations row-major 9-tuples, configurations (R, p)
 pairs, and the 4x4/6x6 products of the reference (inverse, adjoint, the SE(3)
 Jacobians and their coupling block) are applied to vectors in closed form, so
 nothing is allocated per agent and a controller step costs a fraction of a
-microsecond per agent (``tools/bench.py``). The numpy version stays the
-documented API and the reference: ``tests/equivalence/test_fastctrl.py`` checks the two
-agree to 1e-10 on random states and over whole runs.
+microsecond per agent (``tools/bench.py``). Theorem 3 and the saturation are
+the scalar kernels of :mod:`fwformation.formation.laws`, which the numpy API
+(:mod:`fwformation.formation.control`) wraps too; for the rest (the virtual
+parents, Theorem 1) the numpy controller stays the readable reference:
+``tests/equivalence/test_fastctrl.py`` checks the two agree to 1e-10 on random
+states and over whole runs.
 
 Numba compiles on first use and caches the machine code beside this file
 (``cache=True``), so only the first run on a machine pays the compile time.
@@ -28,6 +31,7 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.errors import SimulationFault
+from fwformation.formation import laws as _laws
 from fwformation.formation.controller import ControlOutput
 
 __all__ = ["FastFormationController", "integrate", "integrate_one"]
@@ -72,42 +76,21 @@ from fwformation.geometry.kernels import (  # noqa: E402
 @njit(cache=True, error_model="numpy")
 def _control(RL, pL, wL, vL, Ri, pi, Rb, pb, kp, ka, wb, vb, use_xibar, alpha, vmin, vmax, k,
              cmd, raw, active, pe, ae):
-    """Theorem 3 and saturation for agent k; writes cmd[k], raw[k], active[k], pe[k], ae[k].
-    ``(wb, vb)`` is the slot's own twist (P-RTI feed-forward), used when ``use_xibar``."""
-    R_LF = _mtm(RL, Ri)  # g_LF = g_L^-1 g_i
-    p_LF = _mtv(RL, _sub(pi, pL))
-    R_CF = _mtm(Rb, R_LF)  # g_CF = g_bar^-1 g_LF
-    p_CF = _mtv(Rb, _sub(p_LF, pb))
-    Xw, Xv = _se3_log(R_CF, p_CF)
-    aw, av = _ad_inv(R_LF, p_LF, wL, vL)
-    Ow = _sub(aw, _scale(kp, Xw))
-    Lv = _sub(av, _scale(kp, Xv))
-    if use_xibar:
-        bw, bv = _ad_inv(R_CF, p_CF, wb, vb)
-        Ow = _add(Ow, bw)
-        Lv = _add(Lv, bv)
-    lx, ly, lz = Lv
-    r0 = Ow[0]
-    r1 = Ow[1] + ka * math.atan2(-lz, lx)
-    r2 = Ow[2] + ka * math.atan2(ly, lx)
+    """Theorem 3 and saturation for agent k (:mod:`fwformation.formation.laws`, the one source);
+    writes cmd[k], raw[k], active[k], pe[k], ae[k]. ``(wb, vb)`` is the slot's own twist (P-RTI
+    feed-forward), used when ``use_xibar``."""
+    Ow, Lv, p_CF, Xw = _laws.standard_velocity(RL, pL, wL, vL, Ri, pi, Rb, pb, kp, wb, vb, use_xibar)
+    (r0, r1, r2), lx = _laws.nonholonomic(Ow, Lv, ka)
     raw[k, 0] = r0
     raw[k, 1] = r1
     raw[k, 2] = r2
     raw[k, 3] = lx
     raw[k, 4] = 0.0
     raw[k, 5] = 0.0
-    wn = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    act = False
-    scale = 1.0
-    if wn > alpha:
-        scale = alpha / wn
-        act = True
-    cmd[k, 0] = r0 * scale
-    cmd[k, 1] = r1 * scale
-    cmd[k, 2] = r2 * scale
-    v = min(max(lx, vmin), vmax)
-    if v != lx:
-        act = True
+    c0, c1, c2, v, act = _laws.saturate(r0, r1, r2, lx, alpha, vmin, vmax)
+    cmd[k, 0] = c0
+    cmd[k, 1] = c1
+    cmd[k, 2] = c2
     cmd[k, 3] = v
     cmd[k, 4] = 0.0
     cmd[k, 5] = 0.0

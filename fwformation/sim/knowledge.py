@@ -166,15 +166,38 @@ def normal_fill(state, out):
 # ------------------------------------------------------------------ the kernels
 @njit(cache=True, error_model="numpy")
 def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed, g_seen):
-    """Every agent's estimate at step k (see fwformation.config.sensors), written to ``g_seen``."""
+    """Every agent's estimate at step k (see fwformation.config.sensors), written to ``g_seen``.
+
+    What happens this step is decided first from the schedule alone (the fixes to fuse before and
+    after this step's fix is taken, whether one is taken, whether the attitude error is drawn
+    anew); then one pass over the agents does each one's whole step: the prediction, the fusions,
+    the fix, the attitude error, its estimated configuration (each agent's arithmetic, and the order
+    of its random stream, are those of a pass per stage: the agents do not interact)."""
     n = g.shape[0]
     dt = kf[_KF_DT]
     gnss, att = ki[_KI_GNSS] != 0, ki[_KI_ATT] != 0
-    if gnss:
-        sdv = kf[_KF_SIG_DV]
-        for i in range(n):
-            if not sensed[i]:
-                continue
+    Q = ki[_KI_Q]
+    f0 = f1 = f2 = t0 = t1 = 0
+    take = False
+    if gnss:  # fuse the fixes due now, take the one of this step, fuse it if it is due now too
+        f0 = f1 = ki[_KI_FUSE]
+        t0 = t1 = ki[_KI_TAKE]
+        while f1 < t0 and samp[f1, 1] <= k:
+            f1 += 1
+        take = t0 < ki[_KI_J] and samp[t0, 0] == k
+        if take:
+            t1 = t0 + 1
+        f2 = f1
+        while f2 < t1 and samp[f2, 1] <= k:
+            f2 += 1
+        ki[_KI_FUSE], ki[_KI_TAKE] = f2, t1
+    draw = att and k >= math.ceil(ki[_KI_ATTJ] * kf[_KF_ATT_PER] - 1e-6)
+    if draw:
+        ki[_KI_ATTJ] += 1
+    sdv, sa = kf[_KF_SIG_DV], kf[_KF_SIG_ATT]
+    for i in range(n):
+        on = sensed[i]
+        if gnss and on:
             if k == 0:  # a fix at t = 0: the initial error drawn from P_0
                 ep = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
                 ev = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
@@ -182,45 +205,34 @@ def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed
                     kfx[i, a] = g[i, a, 3] + ep[a]
                     kfx[i, 3 + a] = prev[i, 3 + a] + ev[a]
                     prev[i, a] = g[i, a, 3]
-                continue
-            n3 = _normal3(rng, i, sdv, sdv, sdv)
-            for a in range(3):
-                v = (g[i, a, 3] - prev[i, a]) / dt  # the step's mean velocity
-                kfx[i, 3 + a] += v - prev[i, 3 + a] + n3[a]  # the accelerometer's increment
-                kfx[i, a] += dt * kfx[i, 3 + a]
-                prev[i, a] = g[i, a, 3]
-                prev[i, 3 + a] = v
-        # GNSS fixes: fuse those due now, take the one of this step, fuse it if it is due now too
-        for rnd in range(2):
-            while ki[_KI_FUSE] < ki[_KI_TAKE] and samp[ki[_KI_FUSE], 1] <= k:
-                _fuse(k, ki[_KI_FUSE], ki, kf, kfx, pend, samp, gains, sensed)
-                ki[_KI_FUSE] += 1
-            if rnd == 0 and ki[_KI_TAKE] < ki[_KI_J] and samp[ki[_KI_TAKE], 0] == k:
-                q = ki[_KI_TAKE] % ki[_KI_Q]
-                for i in range(n):
-                    if not sensed[i]:
-                        continue
-                    for c in range(6):
-                        pend[i, q, c] = kfx[i, c]  # the estimate at the fix's time of validity
-                    np_ = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
-                    nv = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
-                    for a in range(3):
-                        pend[i, q, 6 + a] = g[i, a, 3] + np_[a]
-                        pend[i, q, 9 + a] = prev[i, 3 + a] + nv[a]
-                ki[_KI_TAKE] += 1
-    if att and k >= math.ceil(ki[_KI_ATTJ] * kf[_KF_ATT_PER] - 1e-6):
-        sa = kf[_KF_SIG_ATT]
-        for i in range(n):
-            if not sensed[i]:
-                continue
+            else:
+                n3 = _normal3(rng, i, sdv, sdv, sdv)
+                for a in range(3):
+                    v = (g[i, a, 3] - prev[i, a]) / dt  # the step's mean velocity
+                    kfx[i, 3 + a] += v - prev[i, 3 + a] + n3[a]  # the accelerometer's increment
+                    kfx[i, a] += dt * kfx[i, 3 + a]
+                    prev[i, a] = g[i, a, 3]
+                    prev[i, 3 + a] = v
+            for j in range(f0, f1):
+                _fuse(i, k, j, t0, Q, dt, kfx, pend, samp, gains)
+            if take:
+                q = t0 % Q
+                for c in range(6):
+                    pend[i, q, c] = kfx[i, c]  # the estimate at the fix's time of validity
+                np_ = _normal3(rng, i, sig[0, 0], sig[1, 0], sig[2, 0])
+                nv = _normal3(rng, i, sig[0, 1], sig[1, 1], sig[2, 1])
+                for a in range(3):
+                    pend[i, q, 6 + a] = g[i, a, 3] + np_[a]
+                    pend[i, q, 9 + a] = prev[i, 3 + a] + nv[a]
+            for j in range(f1, f2):
+                _fuse(i, k, j, t1, Q, dt, kfx, pend, samp, gains)
+        if draw and on:
             w = _normal3(rng, i, sa, sa, sa)
             R, _p = _se3_exp(w, (0.0, 0.0, 0.0))
             for c in range(9):
                 attN[i, c] = R[c]
             attN[i, 9] = _norm(w)
-        ki[_KI_ATTJ] += 1
-    for i in range(n):
-        if att and sensed[i]:
+        if att and on:
             R = _mm((g[i, 0, 0], g[i, 0, 1], g[i, 0, 2], g[i, 1, 0], g[i, 1, 1], g[i, 1, 2],
                      g[i, 2, 0], g[i, 2, 1], g[i, 2, 2]),
                     (attN[i, 0], attN[i, 1], attN[i, 2], attN[i, 3], attN[i, 4], attN[i, 5],
@@ -233,32 +245,29 @@ def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed
                 for b in range(3):
                     g_seen[i, a, b] = g[i, a, b]
         for a in range(3):
-            g_seen[i, a, 3] = kfx[i, a] if gnss and sensed[i] else g[i, a, 3]
+            g_seen[i, a, 3] = kfx[i, a] if gnss and on else g[i, a, 3]
             g_seen[i, 3, a] = 0.0
         g_seen[i, 3, 3] = 1.0
 
 
-@njit(cache=True, error_model="numpy")
-def _fuse(k, j, ki, kf, kfx, pend, samp, gains, sensed):
-    """Fuse fix ``j`` (taken at ``s``) at step ``k``: the innovation against the estimate at ``s``, the
-    correction carried to now and into the fixes still waiting (taken after ``s``)."""
-    dt = kf[_KF_DT]
+@njit(cache=True, error_model="numpy", inline="always")
+def _fuse(i, k, j, taken, Q, dt, kfx, pend, samp, gains):
+    """Fuse fix ``j`` (taken at ``s``) into agent ``i``'s filter at step ``k``: the innovation against
+    the estimate at ``s``, the correction carried to now and into the fixes still waiting (those taken
+    after ``s``, up to ``taken``)."""
     s = samp[j, 0]
-    q = j % ki[_KI_Q]
-    for i in range(kfx.shape[0]):
-        if not sensed[i]:
-            continue
-        for a in range(3):
-            nu_p = pend[i, q, 6 + a] - pend[i, q, a]
-            nu_v = pend[i, q, 9 + a] - pend[i, q, 3 + a]
-            dp = gains[j, a, 0] * nu_p + gains[j, a, 1] * nu_v
-            dv = gains[j, a, 2] * nu_p + gains[j, a, 3] * nu_v
-            kfx[i, a] += dp + (k - s) * dt * dv
-            kfx[i, 3 + a] += dv
-            for jj in range(j + 1, ki[_KI_TAKE]):
-                qq = jj % ki[_KI_Q]
-                pend[i, qq, a] += dp + (samp[jj, 0] - s) * dt * dv
-                pend[i, qq, 3 + a] += dv
+    q = j % Q
+    for a in range(3):
+        nu_p = pend[i, q, 6 + a] - pend[i, q, a]
+        nu_v = pend[i, q, 9 + a] - pend[i, q, 3 + a]
+        dp = gains[j, a, 0] * nu_p + gains[j, a, 1] * nu_v
+        dv = gains[j, a, 2] * nu_p + gains[j, a, 3] * nu_v
+        kfx[i, a] += dp + (k - s) * dt * dv
+        kfx[i, 3 + a] += dv
+        for jj in range(j + 1, taken):
+            qq = jj % Q
+            pend[i, qq, a] += dp + (samp[jj, 0] - s) * dt * dv
+            pend[i, qq, 3 + a] += dv
 
 
 @njit(cache=True, error_model="numpy")
@@ -395,7 +404,7 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
      attN, sensed, g_seen, est, last_cmd, dagi, dagf) = kt
     n = g.shape[0]
     links = ki[_KI_LINKS] != 0
-    if links:
+    if links and recv[k, edges.shape[0]] != 0:  # only a step some edge sends at: no view reads another
         h = k % ki[_KI_H]
         for i in range(n):
             for a in range(3):
@@ -404,15 +413,27 @@ def know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae):
                 hist[h, i, 9 + a] = gs[i, a, 3]
             for c in range(6):
                 hist[h, i, 12 + c] = src[i, c]
+    # the last command, read only by a follower entering its fallback at the next step (the schedule knows)
+    nxt = links and k < down.shape[0] - 1
+    r = k % est.shape[1]  # the recording block is the recorder's chunk: a ring of its rows
     for i in range(n):
-        for c in range(6):
-            last_cmd[i, c] = cmd[i, c]
-        est[_EST_PE_SEEN, k, i] = pe[i]
-        est[_EST_AE_SEEN, k, i] = ae[i]
+        if nxt and down[k + 1, i]:
+            for c in range(6):
+                last_cmd[i, c] = cmd[i, c]
+        est[_EST_PE_SEEN, r, i] = pe[i]
+        est[_EST_AE_SEEN, r, i] = ae[i]
         d0, d1, d2 = gs[i, 0, 3] - g[i, 0, 3], gs[i, 1, 3] - g[i, 1, 3], gs[i, 2, 3] - g[i, 2, 3]
-        est[_EST_POS, k, i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        est[_EST_ATT, k, i] = attN[i, 9] if ki[_KI_ATT] != 0 and sensed[i] else 0.0
-    # the slot errors against the true states
+        est[_EST_POS, r, i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        est[_EST_ATT, r, i] = attN[i, 9] if ki[_KI_ATT] != 0 and sensed[i] else 0.0
+    _true_errors(ki, g, g_ref, R_bar, dagi, dagf, pe, ae)
+
+
+@njit(cache=True, error_model="numpy")
+def _true_errors(ki, g, g_ref, R_bar, dagi, dagf, pe, ae):
+    """``pe``, ``ae`` (N,): the slot errors against the true states ``g`` (the root against the
+    reference, each follower against the true virtual parent of its true parents), with the slot
+    attitudes ``R_bar`` the controller computed."""
+    n = g.shape[0]
     root = ki[_KI_ROOT]
     I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     for i in range(n):
@@ -481,6 +502,21 @@ def inner_loop_inputs(raw, R_path, c_v, c_euler, flown, kt, raw_m, Rp_m):
                     Rp_m[j, a, b] = Rp[3 * a + b]
 
 
+@njit(cache=True)
+def _ages(table, edges, down_b, start, rows, dt, ages, down):
+    """The recorded link columns of steps ``start .. rows-1``: ``ages[j]`` (rows - start, N) the age of each
+    agent's parent ``j`` data, s (NaN: no such parent), ``down`` the fallback flag as 0/1."""
+    for q in range(rows - start):
+        k = start + q
+        for j in range(ages.shape[0]):
+            for i in range(ages.shape[2]):
+                ages[j, q, i] = np.nan
+        for e in range(edges.shape[0]):
+            ages[edges[e, 2], q, edges[e, 0]] = (k - table[k, e]) * dt
+        for i in range(down.shape[1]):
+            down[q, i] = 1.0 if down_b[k, i] else 0.0
+
+
 # ------------------------------------------------------------------ the run's arrays
 def _entry_point(dispatcher, args):
     """The compiled function for ``args``' types, called without Numba's dispatcher: its typing of
@@ -532,15 +568,17 @@ class Knowledge:
         ki[_KI_K], ki[_KI_M], ki[_KI_ROOT], ki[_KI_ACTIVE] = K, M, dag.root, 1
         kf[_KF_DT], kf[_KF_KP] = dt, scn.controller.kp
         # the DAG and the limits, for the true errors and the level fallback
-        dagi = np.zeros((n, 1 + M), dtype=np.int64)
-        dagf = np.zeros((n, 6 + max(1, M - 1)))
+        W = max(1, M - 1)
+        rows_i, rows_f = [], []  # built as lists, one array each (a numpy row assignment per agent costs ~1 us)
         for k, (par, a) in enumerate(zip(dag.parents, scn.agents)):
-            dagi[k, 0] = len(par)
-            dagi[k, 1:1 + len(par)] = par
-            dagf[k, 0:3] = a.offset_m
+            rows_i.append([len(par), *par] + [0] * (M - len(par)))
             lim = scn.limits_of(k)
-            dagf[k, 3:6] = (lim.alpha_radps, lim.v_min_mps, lim.v_max_mps) if lim else (np.inf, -np.inf, np.inf)
-            dagf[k, 6:6 + len(a.weights)] = a.weights
+            w = [float(x) for x in a.weights]
+            rows_f.append([*(float(x) for x in a.offset_m),
+                           *((lim.alpha_radps, lim.v_min_mps, lim.v_max_mps) if lim else (np.inf, -np.inf, np.inf)),
+                           *w] + [0.0] * (W - len(w)))
+        dagi = np.array(rows_i, dtype=np.int64).reshape(n, 1 + M)
+        dagf = np.array(rows_f, dtype=np.float64).reshape(n, 6 + W)
         # links
         d = _dummy_arrays()
         self.schedule = None
@@ -551,7 +589,7 @@ class Knowledge:
             E = len(sch.edges)
             ki[_KI_LINKS], ki[_KI_E], ki[_KI_H] = 1, E, sch.history
             ki[_KI_FALLBACK] = {"hold": 1, "level": 2}[self.links.fallback]
-            recv, edges, eoff, down = sch.recv, sch.edges, sch.eoff, sch.down
+            recv, edges, eoff, down = sch.table, sch.edges, sch.eoff, sch.down
             hist = np.zeros((sch.history, n, 18))
             pv = np.zeros((E, 19))
             pstep = np.zeros((E, 12))
@@ -590,13 +628,26 @@ class Knowledge:
                 ki[_KI_ATT] = 1
                 kf[_KF_SIG_ATT] = sp.attitude.sigma_rad
                 kf[_KF_ATT_PER] = 1.0 / (sp.attitude.rate_hz * dt)
-        # the recording block, one (K + 1, N) plane per column (recorded as views, no copies)
-        self.est = np.empty((len(KNOWLEDGE_COLUMNS), K + 1, n))
+        # the recording block, one (C, N) plane per column (recorded as views, no copies): the whole run
+        # (C = K + 1) until :meth:`chunk` makes it the streaming recorder's chunk, a ring of C steps
+        self.est = np.zeros((len(KNOWLEDGE_COLUMNS), K + 1, n))
+        self._sq = np.zeros((2, n))  # the sums of the squared estimate errors of the steps handed over
+        self._sq_rows = 0
         self._before = self._after = None
         self._arrays = (ki, kf, recv, edges, eoff, down, hist, pv, pstep, pv_s, hold, kfx, prev, pend, samp, gains,
                         sig, rng, attN, self.sensed, g_seen, self.est, np.zeros((n, 6)), dagi, dagf)
 
     # ------------------------------------------------------------ the loop's side
+    def chunk(self, rows: int) -> None:
+        """Keep the recording block as a ring of ``rows`` steps (a streaming recorder's chunk: it hands
+        steps ``j rows .. (j + 1) rows - 1`` over before the kernels write step ``(j + 1) rows``); call it
+        before the run's first step. ``rows`` >= K + 1 keeps the whole run."""
+        rows = int(min(max(1, rows), self.K + 1))
+        if rows != self.est.shape[1]:
+            self.est = np.zeros((len(KNOWLEDGE_COLUMNS), rows, self.n))
+            self._arrays = self._arrays[:21] + (self.est,) + self._arrays[22:]
+            self._before = self._after = None
+
     def arrays(self) -> tuple:
         """The kernels' tuple (what :func:`know_before` and :func:`know_after` take)."""
         return self._arrays
@@ -635,16 +686,23 @@ class Knowledge:
         m = rows - start
         if self.schedule is not None:
             sch = self.schedule
-            ks = np.arange(start, rows)[:, None]
+            ages = np.empty((self.M, m, n))
+            down = np.empty((m, n))
+            _ages(sch.table, sch.edges, sch.down, start, rows, self.dt, ages, down)
             for j in range(self.M):
-                col = np.full((m, n), np.nan)
-                sel = np.flatnonzero(sch.edges[:, 2] == j)
-                col[:, sch.edges[sel, 0]] = (ks - sch.recv[start:rows, sel]) * self.dt
-                out[f"parent{j + 1}_age_s"] = col
-            out["link_down"] = sch.down[start:rows].astype(float)
+                out[f"parent{j + 1}_age_s"] = ages[j]
+            out["link_down"] = down
+        C = self.est.shape[1]
+        a = start % C
+        if a + m > C:
+            raise ValueError(f"steps {start}..{rows - 1} are not one chunk of the recording block ({C} steps)")
         names = KNOWLEDGE_COLUMNS if self.sensors is not None else KNOWLEDGE_COLUMNS[2:]
         for name in names:
-            out[name] = self.est[KNOWLEDGE_COLUMNS.index(name), start:rows]
+            out[name] = self.est[KNOWLEDGE_COLUMNS.index(name), a:a + m]
+        if self.sensors is not None and start == self._sq_rows and m > 0:  # each step once, for the summary
+            e = self.est[:2, a:a + m]
+            self._sq += np.sum(e * e, axis=1)
+            self._sq_rows = rows
         return out
 
     def summary(self, rows: int) -> dict:
@@ -661,9 +719,16 @@ class Knowledge:
                                for k in range(self.n) if self.scn.dag.parents[k]},
             }
         if self.sensors is not None and rows:
-            e = self.est[:, :rows]
-            est = {"agents": {ids[k]: {"est_pos_err_rms_m": float(np.sqrt(np.mean(e[_EST_POS, :, k] ** 2))),
-                                       "est_att_err_rms_deg": float(np.degrees(np.sqrt(np.mean(e[_EST_ATT, :, k] ** 2))))}
+            if rows <= self.est.shape[1]:  # the block holds every step
+                e = self.est[:, :rows]
+                pos = [np.sqrt(np.mean(e[_EST_POS, :, k] ** 2)) for k in range(self.n)]
+                att = [np.sqrt(np.mean(e[_EST_ATT, :, k] ** 2)) for k in range(self.n)]
+            else:  # a ring: the sums of the chunks handed over (the same to rounding, ~1e-16 relative)
+                if self._sq_rows < rows:
+                    raise ValueError(f"the summary of {rows} steps needs them handed over first ({self._sq_rows} were)")
+                pos, att = np.sqrt(self._sq[0] / self._sq_rows), np.sqrt(self._sq[1] / self._sq_rows)
+            est = {"agents": {ids[k]: {"est_pos_err_rms_m": float(pos[k]),
+                                       "est_att_err_rms_deg": float(np.degrees(att[k]))}
                               for k in range(self.n)}}
             if self.design is not None:
                 ks = np.arange(rows // 2, rows)

@@ -247,6 +247,7 @@ class _Run:
         if scn.links is not None or scn.sensors is not None:
             self.know = _knowledge(scn, backend, state, self.xis.at(0))
             rec.allocate(scn, backend.name, self.names, (tuple(self.know.columns(0)), self.know.columns))
+            self.know.chunk(rec.C)  # its recording block streamed with the recorder's chunks
         else:
             rec.allocate(scn, backend.name, self.names)
         return state
