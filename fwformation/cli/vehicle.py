@@ -1,7 +1,8 @@
 """``fwformation vehicle``: one JSBSim aircraft served as a MAVLink vehicle, in real time.
 
-A stand-in for a PX4 or ArduPilot SITL: the same airframe and ``path`` inner
-loop as the 6-DOF backend (:mod:`fwformation.backends.jsbsim.autopilot`), stepped at
+A stand-in for a PX4 or ArduPilot SITL: the same airframe and inner loop as
+the 6-DOF backend (the scenario's ``backend.inner_loop`` with ``--scenario``,
+else the default, ``energy``: :mod:`fwformation.backends.jsbsim.energy`), stepped at
 ``--fdm-hz`` on the wall clock, on one link (``--url``) with one system id
 (``--sysid``, component 1). With it the whole loop -- ``fwformation run
 --backend mavlink`` <-> UDP <-> N vehicle processes -- runs on one machine.
@@ -33,8 +34,8 @@ Accepts SET_ATTITUDE_TARGET read as the emulated autopilot reads it
   airspeed (refused outside 10..30 m/s, as AIRSPEED_MIN..MAX); each of them is
   dropped 3 s after the message that set it.
 
-Attitude targets are flown on the ``path`` inner loop: the bank becomes the
-coordinated turn rate ``g tan(phi) / V``, the pitch a flight-path-angle
+Attitude targets are flown on that flight-path-frame inner loop (``energy``
+or ``path``): the bank becomes the coordinated turn rate ``g tan(phi) / V``, the pitch a flight-path-angle
 target (the pitch less the present body pitch minus flight-path angle, which
 is the path a pitch-holding autopilot flies) tracked at 1/s. Also emitted for
 ``ardupilot``: NAV_CONTROLLER_OUTPUT (the roll and pitch targets flown, deg)
@@ -106,7 +107,7 @@ def add_parser(sub) -> None:
     v = sub.add_parser(
         "vehicle",
         help="serve one JSBSim aircraft as a MAVLink vehicle on a link (a stand-in for a SITL autopilot)",
-        description="One JSBSim aircraft behind the path inner loop, in real time, on one MAVLink link: accepts the px4 "
+        description="One JSBSim aircraft behind the 6-DOF backend's inner loop (energy by default), in real time, on one MAVLink link: accepts the px4 "
         "profile's SET_ATTITUDE_TARGET (rates + thrust) and the ardupilot profile's attitude + DO_CHANGE_SPEED, emits "
         "HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD. Ends on SIGTERM/SIGINT.",
     )
@@ -146,12 +147,14 @@ class MavlinkVehicle:
     """One aircraft, its inner loop and its link (see the module docstring)."""
 
     def __init__(self, conn, sysid, airframe, position_ned, heading_rad, airspeed_mps, origin, fdm_hz=100.0,
-                 atmosphere=None, jsbsim_turbulence=None, autopilot: str = "px4", mode: int | None = None):
+                 atmosphere=None, jsbsim_turbulence=None, autopilot: str = "px4", mode: int | None = None,
+                 inner_loop: str | None = None):
         import numpy as np
 
         from fwformation.backends.jsbsim.airframe import load_fdm, trim_level
-        from fwformation.backends.jsbsim.autopilot import make_autopilot
+        from fwformation.backends.jsbsim.autopilot import PATH_FRAME_LOOPS, make_autopilot
         from fwformation.backends.jsbsim.layout import WIND_WRITE
+        from fwformation.config.scenario import BackendSpec
         from fwformation.geometry.frames import ecef_to_ned_rotation, geodetic_to_ecef, ned_to_geodetic
         from fwformation.io.autopilot_emulation import ARDUPLANE_GUIDED, PX4_OFFBOARD, ArduPlaneGuided, Px4Offboard
 
@@ -183,7 +186,11 @@ class MavlinkVehicle:
         self.n_read = len(_READ)
         trims = {"roll": [tp["roll_trim_norm"]], "pitch": [tp["pitch_trim_norm"]], "yaw": [tp["yaw_trim_norm"]],
                  "throttle": [tp["throttle"]]}
-        self.ap = make_autopilot("path", [airframe.gains], [airframe.limits], trims, self.h)
+        # the attitude targets are flown on a flight-path-frame loop: the scenario's (a body-rate "rate" one: the default)
+        self.inner_loop = inner_loop if inner_loop in PATH_FRAME_LOOPS else BackendSpec().inner_loop
+        self.ap = make_autopilot(self.inner_loop, [airframe.gains], [airframe.limits], {**trims, "airspeed": [airspeed]},
+                                 self.h, [airframe.data])
+        self.max_bank_rad = float(airframe.limits["max_bank_rad"])
         self.ap_rate = make_autopilot("rate", [airframe.gains], [airframe.limits], trims, self.h)
         self.autopilot = autopilot
         if autopilot == "ardupilot":
@@ -355,7 +362,7 @@ class MavlinkVehicle:
         bank = 0.0 if tg.roll is None else tg.roll  # no target: wings level, level flight
         # an autopilot holding pitch theta flies the path theta - (theta - gamma) of its present angle of attack
         gamma_t = 0.0 if tg.pitch is None else tg.pitch - (float(self.raw[_PHI + 1]) - gamma)
-        bank = max(-float(self.ap.max_bank[0]), min(float(self.ap.max_bank[0]), bank))
+        bank = max(-self.max_bank_rad, min(self.max_bank_rad, bank))
         gamma_t = max(-MAX_GAMMA_RAD, min(MAX_GAMMA_RAD, gamma_t))
         psi_dot = GRAVITY_MPS2 * math.tan(bank) / V
         gamma_dot = GAMMA_K * (gamma_t - gamma)
@@ -375,7 +382,7 @@ class MavlinkVehicle:
         R_body = self.R_body()
         meas = Measurement(v_ned=self.v_ned()[None], a_ned=self.a_est[None], R_body=R_body[None], pqr=r[None, _P:_P + 3],
                            airspeed=np.array([r[_VT] * FT_M]), alpha=np.array([r[_ALPHA]]), beta=np.array([r[_BETA]]),
-                           nz=np.array([r[_NZ]]))
+                           nz=np.array([r[_NZ]]), altitude_m=np.array([r[_H] * FT_M]))
         loop = self.ap_rate if kind == "rate" else self.ap
         sc, _ = loop.update(meas, (R_body if kind == "rate" else self.R_path)[None], np.asarray(omega, dtype=float)[None],
                             np.array([v_cmd]))
@@ -516,7 +523,8 @@ def cmd_vehicle(args) -> int:
         sign_link(conn, key, 0, accept_unsigned=False)
     try:
         veh = MavlinkVehicle(conn, args.sysid, af, pos, heading, speed, origin, args.fdm_hz, atm, turb,
-                             autopilot=args.autopilot, mode=args.mode)
+                             autopilot=args.autopilot, mode=args.mode,
+                             **({"inner_loop": scn_k[0].backend.inner_loop} if scn_k is not None else {}))
     except AirframeError as exc:  # the model does not load
         conn.close()
         return fail(str(exc))

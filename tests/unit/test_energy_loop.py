@@ -289,3 +289,26 @@ def test_the_trim_throttle_follows_the_airframes_trims_with_airspeed():
 
     assert thr(25.0, 25.0) == pytest.approx(0.25, abs=1e-12)  # through the aircraft's own trim
     assert thr(30.0, 25.0) - thr(20.0, 25.0) == pytest.approx(np.interp(30, *t.T) - np.interp(20, *t.T), abs=1e-9)
+
+
+# ----------------------------------------------------------------- the flight-path-frame step both loops share
+@pytest.mark.parametrize("gam, a_turn, a_up, phi", [(0.0, 3.0, 0.0, 0.0), (0.2, -4.0, 1.5, 0.3), (-0.1, 2.0, -1.0, -0.4)])
+def test_lift_bank_is_the_bank_that_turns_the_lift_onto_the_required_force(gam, a_turn, a_up, phi):
+    from fwformation.backends.jsbsim.energy import lift_bank
+
+    # path pitched by gam, heading north; its right (horizontal) and upward normals
+    x = np.array([math.cos(gam), 0.0, -math.sin(gam)])
+    right, up = np.array([0.0, 1.0, 0.0]), np.array([-math.sin(gam), 0.0, -math.cos(gam)])
+    a = a_turn * right + a_up * up
+    # the body z axis banked by phi about x (wings level: z = -up)
+    bz = math.cos(phi) * -up + math.sin(phi) * -right
+    fn0, fn1, fn2, l0, l1, l2, fnn, d_bank = lift_bank(*a, *x, *bz)
+    # closed form: the lift must give a + g cos(gam) up, whose bank from the vertical is atan2(a_turn, a_up + g cos gam)
+    f = a + G * math.cos(gam) * up
+    assert np.allclose([fn0, fn1, fn2], f, atol=1e-12)
+    assert fnn == pytest.approx(np.linalg.norm(f), rel=1e-12)
+    assert np.allclose([l0, l1, l2], -bz, atol=1e-12)
+    assert d_bank == pytest.approx(math.atan2(a_turn, a_up + G * math.cos(gam)) - phi, abs=1e-12)
+    # no force to give (a free fall along the path's normal): no bank change
+    assert lift_bank(*(-G * math.cos(gam) * up), *x, *bz)[-1] == 0.0
+

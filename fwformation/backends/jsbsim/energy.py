@@ -81,7 +81,7 @@ from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cac
 from fwformation.constants import FT_M, GRAVITY_MPS2
 
 __all__ = ["GAINS", "LIMITS", "INTEG", "DEFAULTS", "energy_step", "energy_autopilot", "EnergyAutopilot",
-           "energy_gains", "energy_limits", "isa_density"]
+           "energy_gains", "energy_limits", "isa_density", "lift_bank"]
 
 FT = FT_M
 
@@ -155,6 +155,53 @@ def _pi_scaled(err, integ, kp, ki, s, dt, lo, hi, ff):
     if not grow:
         integ = integ + s * err * dt
     return u, integ, u != u_free
+
+
+@njit(cache=True)
+def lift_bank(a0, a1, a2, x0, x1, x2, bz0, bz1, bz2):
+    """The specific force the lift must give for a normal acceleration, and the bank that turns the lift onto it.
+
+    The flight-path-frame step both path-frame loops (``path``: :mod:`fwformation.backends.jsbsim.kernels`,
+    and ``energy``) share: one source.
+
+    Parameters
+    ----------
+    a0, a1, a2 : float
+        The demanded acceleration normal to the path, NED, m/s^2.
+    x0, x1, x2 : float
+        The path's unit tangent (the flight-path frame's x), NED.
+    bz0, bz1, bz2 : float
+        The body z axis (down through the floor), NED.
+
+    Returns
+    -------
+    fn0, fn1, fn2 : float
+        The specific force normal to the path the lift must give: ``a_n - (g - (g . x) x)``, NED, m/s^2.
+    l0, l1, l2 : float
+        The present lift direction: ``-z_b`` less its part along ``x``, normalised.
+    fnn : float
+        ``|f_n|``, m/s^2.
+    d_bank : float
+        The rotation about ``x`` that takes the lift direction onto ``f_n`` (rad, + right wing down);
+        0 where ``|f_n| <= 1e-6``.
+    """
+    g0 = GRAVITY_MPS2
+    gx = g0 * x2  # grav . x with grav = (0, 0, g)
+    fn0 = a0 - (0.0 - gx * x0)
+    fn1 = a1 - (0.0 - gx * x1)
+    fn2 = a2 - (g0 - gx * x2)
+    zd = bz0 * x0 + bz1 * x1 + bz2 * x2
+    l0, l1, l2 = -(bz0 - zd * x0), -(bz1 - zd * x1), -(bz2 - zd * x2)
+    ln = max(math.sqrt(l0 * l0 + l1 * l1 + l2 * l2), 1e-9)
+    l0, l1, l2 = l0 / ln, l1 / ln, l2 / ln
+    fnn = math.sqrt(fn0 * fn0 + fn1 * fn1 + fn2 * fn2)
+    fden = max(fnn, 1e-9)
+    f0, f1, f2 = fn0 / fden, fn1 / fden, fn2 / fden
+    c0, c1, c2 = l1 * f2 - l2 * f1, l2 * f0 - l0 * f2, l0 * f1 - l1 * f0
+    d_bank = math.atan2(x0 * c0 + x1 * c1 + x2 * c2, l0 * f0 + l1 * f1 + l2 * f2)
+    if not fnn > 1e-6:
+        d_bank = 0.0
+    return fn0, fn1, fn2, l0, l1, l2, fnn, d_bank
 
 
 @njit(cache=True)
@@ -273,21 +320,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # --- specific force the lift must give, with the normal-acceleration integral
     i0, i1, i2 = st[j, 3], st[j, 4], st[j, 5]
     fa0, fa1, fa2 = an0 + i0, an1 + i1, an2 + i2
-    gx = g0 * x2
-    fn0 = fa0 - (0.0 - gx * x0)
-    fn1 = fa1 - (0.0 - gx * x1)
-    fn2 = fa2 - (g0 - gx * x2)
-    zd = bz0 * x0 + bz1 * x1 + bz2 * x2
-    l0, l1, l2 = -(bz0 - zd * x0), -(bz1 - zd * x1), -(bz2 - zd * x2)
-    ln = max(math.sqrt(l0 * l0 + l1 * l1 + l2 * l2), 1e-9)
-    l0, l1, l2 = l0 / ln, l1 / ln, l2 / ln
-    fnn = math.sqrt(fn0 * fn0 + fn1 * fn1 + fn2 * fn2)
-    fden = max(fnn, 1e-9)
-    f0, f1, f2 = fn0 / fden, fn1 / fden, fn2 / fden
-    c0, c1, c2 = l1 * f2 - l2 * f1, l2 * f0 - l0 * f2, l0 * f1 - l1 * f0
-    d_bank = math.atan2(x0 * c0 + x1 * c1 + x2 * c2, l0 * f0 + l1 * f1 + l2 * f2)
-    if not fnn > 1e-6:
-        d_bank = 0.0
+    fn0, fn1, fn2, l0, l1, l2, fnn, d_bank = lift_bank(fa0, fa1, fa2, x0, x1, x2, bz0, bz1, bz2)
     phi = math.atan2(by2, bz2)
     phi_free = phi + d_bank
     phi_cmd = _clip(phi_free, -max_bank, max_bank)

@@ -30,7 +30,7 @@ from fwformation.constants import FT_M
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.backends.jsbsim.autopilot import GRAVITY_MPS2
 from fwformation.backends.jsbsim.direct_io import read_nodes, write_nodes
-from fwformation.backends.jsbsim.energy import energy_autopilot
+from fwformation.backends.jsbsim.energy import energy_autopilot, lift_bank  # lift_bank: one source for both loops
 
 __all__ = ["path_autopilot", "inner_loop", "LOOP_PATH", "LOOP_ENERGY", "path_frame_update", "pack_gains", "assemble_state", "fault_scan",
            "direct_autopilot_write", "direct_after_run"]
@@ -105,21 +105,7 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
         i0, i1, i2 = _clip(i0, -acc_i_max, acc_i_max), _clip(i1, -acc_i_max, acc_i_max), _clip(i2, -acc_i_max, acc_i_max)
         integ[j, 3], integ[j, 4], integ[j, 5] = i0, i1, i2
         an0, an1, an2 = an0 + i0, an1 + i1, an2 + i2
-        gx = g0 * x2  # grav . x with grav = (0, 0, g)
-        fn0 = an0 - (0.0 - gx * x0)
-        fn1 = an1 - (0.0 - gx * x1)
-        fn2 = an2 - (g0 - gx * x2)
-        zd = bz0 * x0 + bz1 * x1 + bz2 * x2
-        l0, l1, l2 = -(bz0 - zd * x0), -(bz1 - zd * x1), -(bz2 - zd * x2)
-        ln = max(math.sqrt(l0 * l0 + l1 * l1 + l2 * l2), 1e-9)
-        l0, l1, l2 = l0 / ln, l1 / ln, l2 / ln
-        fnn = math.sqrt(fn0 * fn0 + fn1 * fn1 + fn2 * fn2)
-        fden = max(fnn, 1e-9)
-        f0, f1, f2 = fn0 / fden, fn1 / fden, fn2 / fden
-        c0, c1, c2 = l1 * f2 - l2 * f1, l2 * f0 - l0 * f2, l0 * f1 - l1 * f0
-        d_bank = math.atan2(x0 * c0 + x1 * c1 + x2 * c2, l0 * f0 + l1 * f1 + l2 * f2)
-        if not fnn > 1e-6:
-            d_bank = 0.0
+        fn0, fn1, fn2, l0, l1, l2, fnn, d_bank = lift_bank(an0, an1, an2, x0, x1, x2, bz0, bz1, bz2)
         phi = math.atan2(by2, bz2)
         phi_cmd = _clip(phi + d_bank, -lims[j, 0], lims[j, 0])
         p_cmd = _clip(bank_kp * (phi_cmd - phi), -p_max, p_max)
