@@ -38,15 +38,19 @@ def _lims(schedule=False, **over):
     lim = energy_limits(AF.limits, AF.data)
     if not schedule:
         lim.update({f"thr_t{k}": 0.0 for k in range(4)}, thr_offset=TRIMS[3])
+    # the elevator schedule through the start's trim at 24 m/s, as EnergyAutopilot sets it
+    lim["pt_offset"] = -float(np.interp(24.0, [lim[f"pt_v{k}"] for k in range(4)], [lim[f"pt_t{k}"] for k in range(4)]))
     lim.update(over)
     return np.array([lim[n] for n in LIMITS])
 
 
 
 
-def _step(st, g=None, lm=None, V=24.0, va=None, h=0.0, att=(0.0, 0.0, 0.0), pqr=(0.0, 0.0, 0.0), alpha=0.06,
+def _step(st, g=None, lm=None, V=24.0, va=None, h=0.0, att=None, pqr=(0.0, 0.0, 0.0), alpha=0.06,
           beta=0.0, nz=1.0, acc=(0.0, 0.0, 0.0), wy=0.0, wz=0.0, v_cmd=None, dt=0.01):
-    """One kernel step, level flight heading north (path frame = NED axes, body = path + attitude)."""
+    """One kernel step, level flight heading north (path frame = NED axes, body = path + attitude;
+    by default wings level, pitched by ``alpha``: level through still air)."""
+    att = (0.0, alpha, 0.0) if att is None else att
     out = np.zeros(8)
     energy_step((_gains() if g is None else g)[None], (_lims() if lm is None else lm)[None], TRIMS[None],
                 st.reshape(1, -1), 0, V, 0.0, 0.0, V if va is None else va, h, *att, *pqr, alpha, beta, nz, *acc,
@@ -283,7 +287,7 @@ def test_the_trim_throttle_follows_the_airframes_trims_with_airspeed():
 
     def thr(va, V):  # ground speed V on its command, the air va
         out = np.zeros(8)
-        energy_step(ap.gains, ap.lims, ap.trims, np.zeros((1, N_INTEG)), 0, V, 0.0, 0.0, va, 0.0, 0.0, 0.0, 0.0,
+        energy_step(ap.gains, ap.lims, ap.trims, np.zeros((1, N_INTEG)), 0, V, 0.0, 0.0, va, 0.0, 0.0, 0.06, 0.0,
                     0.0, 0.0, 0.0, 0.06, 0.0, 1.0, 0.0, 0.0, 0.0, np.eye(3)[None], 0.0, 0.0, V, 0.01, out)
         return out[3]
 
@@ -312,3 +316,48 @@ def test_lift_bank_is_the_bank_that_turns_the_lift_onto_the_required_force(gam, 
     # no force to give (a free fall along the path's normal): no bank change
     assert lift_bank(*(-G * math.cos(gam) * up), *x, *bz)[-1] == 0.0
 
+
+
+def test_the_throttle_feeds_forward_the_climb_through_the_air_not_over_the_ground():
+    """``air_ff``: level over the ground in an updraft ``w`` the aircraft descends through the air at
+    ``sin gamma_a = -w / V_a``; the throttle's feed-forward is ``te_ff sin gamma_a`` lower than with the
+    inertial climb (0), once the updraft's filter has settled; ``air_ff = 0`` is the inertial climb."""
+    w, V, theta = 1.5, 24.0, 0.05
+    va = math.hypot(V, w)
+    gam_a = -math.atan2(w, V)
+
+    def throttle(air_ff):
+        st = np.zeros(N_INTEG)
+        g = _gains(air_ff=air_ff, te_ki=0.0)
+        for _ in range(500):  # 5 s: the 0.5 s filter of the updraft has settled
+            o = _step(st, g=g, V=V, va=va, att=(0.0, theta, 0.0), alpha=theta - gam_a)
+        return o[3]
+
+    te_ff = energy_gains(AF.data)["te_ff"]
+    assert throttle(1.0) - throttle(0.0) == pytest.approx(te_ff * math.sin(gam_a), rel=1e-6)
+    # no wind: the air's path is the ground's, the two agree
+    st0, st1 = np.zeros(N_INTEG), np.zeros(N_INTEG)
+    for _ in range(50):
+        o0 = _step(st0, g=_gains(air_ff=0.0), att=(0.0, 0.06, 0.0), alpha=0.06)
+        o1 = _step(st1, g=_gains(air_ff=1.0), att=(0.0, 0.06, 0.0), alpha=0.06)
+    assert o1[3] == pytest.approx(o0[3], abs=1e-12)
+
+
+def test_the_elevator_follows_the_airframes_level_trims_with_airspeed():
+    """``elev_ff``: the elevator gets the level-flight pitch trim at the present airspeed less the one at
+    the aircraft's own trim airspeed (the airframe's ``trims``, resampled at four speeds)."""
+    rows = sorted((r["airspeed_mps"], r["pitch_trim_norm"]) for r in AF.data["trims"])
+    t = np.array(rows)
+    vs = np.linspace(t[0, 0], t[-1, 0], 4)
+    ts = np.interp(vs, t[:, 0], t[:, 1])
+    for va in (19.0, 22.0, 27.5, 33.0):
+        e0 = _step(np.zeros(N_INTEG), g=_gains(elev_ff=0.0), V=va, va=va)[1]
+        e1 = _step(np.zeros(N_INTEG), g=_gains(elev_ff=1.0), V=va, va=va)[1]
+        assert e1 - e0 == pytest.approx(np.interp(va, vs, ts) - np.interp(24.0, vs, ts), abs=1e-12)  # start: 24 m/s
+    # the wrapper zeroes it at the aircraft's own trim airspeed
+    from fwformation.backends.jsbsim.energy import EnergyAutopilot
+
+    ap = EnergyAutopilot([AF.data], {"roll": [0.0], "pitch": [-0.2], "yaw": [0.0], "throttle": [0.2],
+                                     "airspeed": [24.0]}, 0.01)
+    k = LIMITS.index("pt_v0")
+    assert np.interp(24.0, ap.lims[0, k:k + 4], ap.lims[0, k + 4:k + 8]) + ap.lims[0, LI["pt_offset"]] == pytest.approx(0.0, abs=1e-12)

@@ -35,6 +35,17 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
   (``wind_ff``, default 0) the rate of ``V_a - V`` (where the path turns through a wind the
   air accelerates at a constant ground speed) is fed forward too: it helps little in a steady
   wind and feeds the gusts in turbulence.
+* **The climb through the air** (``air_ff``, default 1). The thrust works against the air, so
+  the feed-forward's climb term is the climb relative to the air, ``sin gamma_a`` (the air
+  velocity ``V_a (cos a cos b, sin b, sin a cos b)`` in the body axes), with the updraft
+  ``V sin gamma - V_a sin gamma_a`` low-passed (0.5 s): holding a level path over the ground in
+  an updraft ``w`` is a descent through the air, and the throttle comes back at once by
+  ``te_ff w / V_a`` instead of after the speed error it makes. The PI still acts on the
+  (ground-referenced) energy error. ``air_ff = 0`` is the inertial climb.
+* **The elevator's trim scheduled with airspeed** (``elev_ff``, default 1): the level-flight
+  pitch trim at the present airspeed (the airframe's ``trims``) less the one at the aircraft's
+  start, fed forward to the elevator, so the load-factor integrator does not have to follow a
+  speed change (the slots on the outside of an S-turn change speed all the time).
 * **Pitch (normal acceleration) on the energy distribution.** The path rate
   demand gets ``-dist_k w_s (vdot_dem - V_dot) / g``: with the speed weight
   ``w_s = w_speed`` (0: the path has priority, as the formation wants) in normal
@@ -89,23 +100,25 @@ FT = FT_M
 GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
-         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff")
-#: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, m/s, m/s
+         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff")
+#: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
+#: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
           "climb_v0", "climb_v1", "climb_v2", "climb_v3", "climb_r0", "climb_r1", "climb_r2", "climb_r3",
           "descent_v0", "descent_v1", "descent_v2", "descent_v3", "descent_r0", "descent_r1", "descent_r2", "descent_r3",
-          "thr_v0", "thr_v1", "thr_v2", "thr_v3", "thr_t0", "thr_t1", "thr_t2", "thr_t3", "thr_offset")
+          "thr_v0", "thr_v1", "thr_v2", "thr_v3", "thr_t0", "thr_t1", "thr_t2", "thr_t3", "thr_offset",
+          "pt_v0", "pt_v1", "pt_v2", "pt_v3", "pt_t0", "pt_t1", "pt_t2", "pt_t3", "pt_offset")
 #: points of the climb and descent tables a ``lims`` row carries (airspeeds, then rates)
 N_TABLE = 4
 #: the integrator and filter states, in the order of an ``integ`` row
 INTEG = ("i_p", "i_n", "i_E", "i_acc_n", "i_acc_e", "i_acc_d", "bank_prev", "bank_rate", "started", "v_cmd_prev",
-         "v_cmd_rate", "thr_saturated", "air_minus_ground", "air_minus_ground_rate")
+         "v_cmd_rate", "thr_saturated", "air_minus_ground", "air_minus_ground_rate", "updraft")
 N_INTEG = len(INTEG)
 
 #: gains an airframe's ``energy:`` section may leave out (the rest it must give)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
-            "v_ff": 1.0, "wind_ff": 0.0}
+            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -113,7 +126,8 @@ _RHO0 = 1.225  # kg/m^3, ISA sea level
 _BANK_RATE_TAU_S = 0.1  # low-pass of the commanded bank's rate
 _SPEED_RATE_TAU_S = 0.2  # low-pass of the commanded speed's rate
 _SATURATED_TAU_S = 1.0  # low-pass of the throttle's saturation: a conflict is a saturation that persists
-_WIND_RATE_TAU_S = 3.0  # low-pass of the rate of (airspeed - ground speed): the mean wind's, not the gusts' 
+_WIND_RATE_TAU_S = 3.0  # low-pass of the rate of (airspeed - ground speed): the mean wind's, not the gusts'
+_UPDRAFT_TAU_S = 0.5  # low-pass of the vertical wind the throttle's feed-forward takes off the climb
 
 
 @njit(cache=True)
@@ -242,7 +256,8 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     n_kp, n_ki, q_kd, acc_ki, acc_i_max, alpha_kp = g[j, 7], g[j, 8], g[j, 9], g[j, 10], g[j, 11], g[j, 12]
     v_bw, vdot_max, te_ff, te_kp, te_ki, te_lead, w_speed, dist_k, climb_k, us_k = (
         g[j, 13], g[j, 14], g[j, 15], g[j, 16], g[j, 17], g[j, 18], g[j, 19], g[j, 20], g[j, 21], g[j, 22])
-    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff = g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27]
+    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff = (
+        g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29])
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -300,9 +315,19 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     st[j, 12] = va - V
     e_dem = vdot_dem / g0 + sin_g + te_lead * cos_g * gdot
     e_err = e_dem - (vdot / g0 + sin_g)
+    # the thrust climbs through the air: its feed-forward takes the climb relative to the air (``air_ff`` 1), the
+    # inertial climb V sin(gamma) less the updraft (V sin gamma - V_a sin gamma_a, filtered), gamma_a from the air
+    # velocity V_a (cos a cos b, sin b, sin a cos b) in the body axes
+    ca, cb = math.cos(alpha), math.cos(beta)
+    sin_ga = _clip(-(bx2 * ca * cb + by2 * math.sin(beta) + bz2 * math.sin(alpha) * cb), -1.0, 1.0)
+    w_up = V * sin_g - va * sin_ga
+    if st[j, 8] == 0.0:
+        st[j, 14] = w_up
+    st[j, 14] += (dt / (_UPDRAFT_TAU_S + dt)) * (w_up - st[j, 14])
+    e_ff = e_dem + air_ff * ((V * sin_g - st[j, 14]) / max(va, 1.0) - sin_g)
     # the level trim throttle at this airspeed (the airframe's trims; offset to this aircraft's own trim at the start)
     thr_trim = _table(lm, j, 6 + 4 * N_TABLE, va) + lm[j, 6 + 6 * N_TABLE]
-    thr_free = thr_trim + te_ff * (e_dem + wind_ff * st[j, 13] / g0) + te_kp * e_err + te_ki * st[j, 2]
+    thr_free = thr_trim + te_ff * (e_ff + wind_ff * st[j, 13] / g0) + te_kp * e_err + te_ki * st[j, 2]
     thr = _clip(thr_free, 0.0, 1.0)
     thr_sat = (thr_free > 1.0 and e_err > 0) or (thr_free < 0.0 and e_err < 0)
     if not thr_sat:
@@ -358,8 +383,10 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     n_limited = n_cmd != n_free
     n_err = n_cmd - nz
     # + elevator is nose down: the PI acts on -n_err
+    # the level trim elevator at this airspeed less the start's (the airframe's trims), fed forward (``elev_ff``)
+    ele_ff = elev_ff * (_table(lm, j, 7 + 6 * N_TABLE, va) + lm[j, 7 + 8 * N_TABLE])
     ele, st[j, 1], _s = _pi_scaled(-n_err, st[j, 1], n_kp, n_ki, s_q, dt, -1.0 - tr[j, 1], 1.0 - tr[j, 1],
-                                q_kd * s_v * (q - q_ref))
+                                q_kd * s_v * (q - q_ref) + ele_ff)
     rud = _clip(-beta_kp * s_q * beta + r_kd * s_v * (r - r_ref), -1.0 - tr[j, 2], 1.0 - tr[j, 2])
     # --- the normal-acceleration integral: what the loops leave (frozen while a limit clips the command)
     if not (n_limited or bank_limited or path_limited or under):
@@ -432,7 +459,9 @@ def energy_limits(limits: dict, af_data: dict | None = None) -> dict:
     minimum; ``va_ceiling`` the envelope's maximum; ``alpha_min`` ``alpha_min_rad``
     (default -0.1 rad); the climb and descent rates over airspeed as the check uses them
     (``climb_rate_table`` / ``descent_rate_table`` resampled at :data:`N_TABLE` speeds, else the
-    constants ``max_climb_rate_mps`` / ``max_descent_rate_mps``).
+    constants ``max_climb_rate_mps`` / ``max_descent_rate_mps``); the level trim throttle and pitch
+    trim (elevator norm) over airspeed from the airframe's ``trims`` (zeros without them; their
+    offsets are set per aircraft by :class:`EnergyAutopilot`).
     """
     en = (af_data or {}).get("energy") or {}
     lo, hi = (float(x) for x in limits.get("airspeed_envelope_mps", (0.0, 1e9)))
@@ -464,6 +493,16 @@ def energy_limits(limits: dict, af_data: dict | None = None) -> dict:
     for k in range(N_TABLE):
         out[f"thr_v{k}"], out[f"thr_t{k}"] = float(vs[k]), float(ts[k])
     out["thr_offset"] = 0.0  # set per aircraft from its own trim (EnergyAutopilot)
+    rows = [r for r in ((af_data or {}).get("trims") or []) if "airspeed_mps" in r and "pitch_trim_norm" in r]
+    if len(rows) >= 2:
+        t = np.array(sorted((float(r["airspeed_mps"]), float(r["pitch_trim_norm"])) for r in rows))
+        vs = np.linspace(t[0, 0], t[-1, 0], N_TABLE)
+        ts = np.interp(vs, t[:, 0], t[:, 1])
+    else:  # no trims: no elevator schedule
+        vs, ts = np.linspace(lo, max(hi, lo + 1.0), N_TABLE), np.zeros(N_TABLE)
+    for k in range(N_TABLE):
+        out[f"pt_v{k}"], out[f"pt_t{k}"] = float(vs[k]), float(ts[k])
+    out["pt_offset"] = 0.0  # set per aircraft from its own trim airspeed (EnergyAutopilot)
     return out
 
 
@@ -502,6 +541,14 @@ class EnergyAutopilot:
                 continue
             vs, ts = self.lims[j, kv:kv + N_TABLE], self.lims[j, kt:kt + N_TABLE]
             self.lims[j, ko] = self.trims[j, 3] - float(np.interp(float(va0[j]), vs, ts))
+        # the elevator schedule is 0 at this aircraft's own trim airspeed (its trim is the start's)
+        pv, pt, po = (LIMITS.index(n) for n in ("pt_v0", "pt_t0", "pt_offset"))
+        for j in range(self.m):
+            if va0 is None:
+                self.lims[j, pt:pt + N_TABLE] = 0.0
+                self.lims[j, po] = 0.0
+            else:
+                self.lims[j, po] = -float(np.interp(float(va0[j]), self.lims[j, pv:pv + N_TABLE], self.lims[j, pt:pt + N_TABLE]))
 
     def update(self, meas, R_path, omega_cmd, v_cmd):
         """One step for every aircraft (see :meth:`fwformation.backends.jsbsim.autopilot.PathAutopilot.update`).
