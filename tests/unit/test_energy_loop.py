@@ -361,3 +361,21 @@ def test_the_elevator_follows_the_airframes_level_trims_with_airspeed():
                                      "airspeed": [24.0]}, 0.01)
     k = LIMITS.index("pt_v0")
     assert np.interp(24.0, ap.lims[0, k:k + 4], ap.lims[0, k + 4:k + 8]) + ap.lims[0, LI["pt_offset"]] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("w_conflict", [1.0, 2.0])
+def test_a_persistently_saturated_throttle_shifts_the_pitch_to_the_speed_by_the_conflict_weight(w_conflict):
+    """Throttle at 1 for seconds (an energy deficit): the path rate loses ``dist_k w_s (vdot_dem - V_dot) / g``
+    with ``w_s = w_conflict``: at level flight the load-factor command is ``1 - V dist_k w_s vdot_dem / g^2``."""
+    st = np.zeros(N_INTEG)
+    g = _gains(w_conflict=w_conflict, acc_ki=0.0)  # no normal-acceleration integral: the push as commanded
+    for _ in range(400):  # 4 s of a speed demand far above: the throttle stays at 1
+        o = _step(st, g=g, v_cmd=24.0 + 10.0)
+    assert o[3] == 1.0 and o[7] == 1.0
+    gg = energy_gains(AF.data)
+    assert 1.0 - o[5] == pytest.approx(24.0 * gg["dist_k"] * w_conflict * gg["vdot_max"] / G ** 2, rel=0.02)
+    # a moment of saturation is no conflict: after 0.2 s the path keeps its priority
+    st = np.zeros(N_INTEG)
+    for _ in range(20):
+        o = _step(st, g=g, v_cmd=24.0 + 10.0)
+    assert o[5] == pytest.approx(1.0, abs=1e-9) and o[7] == 0.0

@@ -49,9 +49,10 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
 * **Pitch (normal acceleration) on the energy distribution.** The path rate
   demand gets ``-dist_k w_s (vdot_dem - V_dot) / g``: with the speed weight
   ``w_s = w_speed`` (0: the path has priority, as the formation wants) in normal
-  flight and ``w_s = 2`` (**airspeed priority**) when speed and path conflict:
-  the airspeed is below ``va_floor``, or the throttle is saturated in the
-  direction the energy error asks for, for more than about a second. Below ``va_floor`` the path rate is
+  flight, ``w_s = 2`` (**airspeed priority**) below ``va_floor``, and ``w_s = w_conflict``
+  (default 1: speed and height share the deficit, TECS's balanced weighting) when the
+  throttle is saturated in the direction the energy error asks for, for more than about a
+  second. Below ``va_floor`` the path rate is
   also capped at ``us_k (V_a - va_floor) / V`` (a push, never a pull).
 * **Bank limit.** Where the bank the turn needs is beyond the limit, the load
   factor is only what holds the path's vertical demand at the limiting bank
@@ -100,7 +101,7 @@ FT = FT_M
 GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
-         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff")
+         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
@@ -118,7 +119,7 @@ N_INTEG = len(INTEG)
 #: gains an airframe's ``energy:`` section may leave out (the rest it must give)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
-            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0}
+            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -256,8 +257,8 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     n_kp, n_ki, q_kd, acc_ki, acc_i_max, alpha_kp = g[j, 7], g[j, 8], g[j, 9], g[j, 10], g[j, 11], g[j, 12]
     v_bw, vdot_max, te_ff, te_kp, te_ki, te_lead, w_speed, dist_k, climb_k, us_k = (
         g[j, 13], g[j, 14], g[j, 15], g[j, 16], g[j, 17], g[j, 18], g[j, 19], g[j, 20], g[j, 21], g[j, 22])
-    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff = (
-        g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29])
+    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff, w_conflict = (
+        g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29], g[j, 30])
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -336,7 +337,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # throttle stays saturated the way the energy error asks (a gust's moment of saturation is no conflict)
     st[j, 11] += (dt / (_SATURATED_TAU_S + dt)) * ((1.0 if thr_sat else 0.0) - st[j, 11])
     under = va < va_floor
-    w_s = 2.0 if under else w_speed + (2.0 - w_speed) * _clip((st[j, 11] - 0.3) / 0.4, 0.0, 1.0)
+    w_s = 2.0 if under else w_speed + (w_conflict - w_speed) * _clip((st[j, 11] - 0.3) / 0.4, 0.0, 1.0)
     gdot = gdot - dist_k * w_s * (vdot_dem - vdot) / g0
     if under:
         gdot = min(gdot, us_k * (va - va_floor) / Vd)
