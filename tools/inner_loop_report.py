@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How far real flight dynamics pull the formation from the paper's kinematic ideal.
 
-    python tools/inner_loop_report.py [--json FILE] [--duration S] [--quick]
+    python tools/inner_loop_report.py [--json FILE] [--duration S] [--quick] [--scenarios A,B] [--loops energy]
 
 Flies the bundled paper scenarios on the kinematic backend and on JSBSim with
 the inner loops (``energy``, ``path``, ``rate``), calm and in moderate
@@ -70,9 +70,18 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--duration", type=float, help="override every scenario's duration (s)")
     ap.add_argument("--quick", action="store_true", help="paper_5_helix only, 10 s, path calm and rate calm")
+    ap.add_argument("--scenarios", help="comma-separated bundled scenarios (default: paper_5_helix, paper_5_line, "
+                                        "paper_10_table1)")
+    ap.add_argument("--loops", help="comma-separated inner loops to fly (default: every case's; the kinematic "
+                                    "reference is always flown)")
     args = ap.parse_args(argv)
     names = ["paper_5_helix"] if args.quick else ["paper_5_helix", "paper_5_line", "paper_10_table1"]
+    if args.scenarios:
+        names = [n.strip() for n in args.scenarios.split(",") if n.strip()]
     cases = [c for c in CASES if c[0] in ("energy, calm", "path, calm", "rate, calm")] if args.quick else CASES
+    if args.loops:
+        keep = {x.strip() for x in args.loops.split(",")}
+        cases = [c for c in cases if c[1]["inner_loop"] in keep]
     out = {}
     print(f"{'scenario':<17}{'case':<42}{'status':<8}{'worst RMS 2nd half m':>21}{'worst RMS m':>13}{'x kinematic':>12}{'wall s':>8}")
     for name in names:

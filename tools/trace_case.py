@@ -118,6 +118,25 @@ def main(argv=None) -> int:
           f"bank at limit {np.mean(np.abs(bank[half]) >= 0.98 * lim['max_bank_rad']):.2f}; "
           f"alpha > operating {np.mean(ex['alpha_rad'][half, worst] > lim['alpha_max_rad']):.2f}; "
           f"speed error rms {np.sqrt(np.mean((v[h, worst] - rec.cmd[1:, worst, 3][h]) ** 2)):.2f} m/s")
+    # the saturation's direction and its longest spell (s), over the whole run: an energy deficit (throttle at
+    # 1) or an excess (at 0) that the airframe cannot cover, and the vertical gust against its climb / descent
+    dts = float(np.median(np.diff(t)))
+    for name, sat in (("full", thr >= 0.999), ("idle", thr <= 0.001)):
+        longest = run = 0
+        for x in sat:
+            run = run + 1 if x else 0
+            longest = max(longest, run)
+        print(f"  throttle at {name}: {np.mean(sat[half]):.2f} of the 2nd half, longest spell {longest * dts:.1f} s")
+    w_d = wind[:, 2]
+    w_lp = np.convolve(w_d, np.ones(max(int(round(10.0 / dts)), 1)) / max(int(round(10.0 / dts)), 1), mode="same")
+    vm = float(np.mean(v[h, worst]))
+    from fwformation.backends.jsbsim.energy import energy_limits
+    el = energy_limits(lim, find_airframe(args.airframe).data)
+    climb = float(np.interp(vm, [el[f"climb_v{k}"] for k in range(4)], [el[f"climb_r{k}"] for k in range(4)]))
+    desc = float(np.interp(vm, [el[f"descent_v{k}"] for k in range(4)], [el[f"descent_r{k}"] for k in range(4)]))
+    print(f"  vertical wind (down +) 10 s mean: max {w_lp.max():.2f}, min {w_lp.min():.2f} m/s; the airframe's "
+          f"full-power climb {climb:.2f} m/s and idle descent {desc:.2f} m/s at {vm:.1f} m/s; airspeed min "
+          f"{float(np.min(ex['airspeed_mps'][:, worst])):.1f} m/s (floor {el['va_floor']:.1f})")
     if args.npz:
         np.savez(args.npz, t=t, e=e, v=v, cmd=rec.cmd, **{k: np.asarray(x) for k, x in ex.items()})
     return 0

@@ -368,7 +368,7 @@ def test_a_persistently_saturated_throttle_shifts_the_pitch_to_the_speed_by_the_
     """Throttle at 1 for seconds (an energy deficit): the path rate loses ``dist_k w_s (vdot_dem - V_dot) / g``
     with ``w_s = w_conflict``: at level flight the load-factor command is ``1 - V dist_k w_s vdot_dem / g^2``."""
     st = np.zeros(N_INTEG)
-    g = _gains(w_conflict=w_conflict, acc_ki=0.0)  # no normal-acceleration integral: the push as commanded
+    g = _gains(w_conflict=w_conflict, w_edge=0.0, acc_ki=0.0)  # no normal-acceleration integral: the push as commanded
     for _ in range(400):  # 4 s of a speed demand far above: the throttle stays at 1
         o = _step(st, g=g, v_cmd=24.0 + 10.0)
     assert o[3] == 1.0 and o[7] == 1.0
@@ -379,3 +379,35 @@ def test_a_persistently_saturated_throttle_shifts_the_pitch_to_the_speed_by_the_
     for _ in range(20):
         o = _step(st, g=g, v_cmd=24.0 + 10.0)
     assert o[5] == pytest.approx(1.0, abs=1e-9) and o[7] == 0.0
+
+
+@pytest.mark.parametrize("w_edge", [0.5, 1.0, 2.0])
+def test_in_a_deficit_the_speed_weight_rises_with_the_fraction_of_the_speed_margin_spent(w_edge):
+    """Throttle held at 1 with the airspeed 10 m/s below the demand (34 m/s, the Aerosonde's floor 17 m/s): the
+    fraction of the margin spent is ``(34 - 24) / (34 - 17)``, the weight ``w_conflict + (2 - w_conflict)
+    min(w_edge 10/17, 1)``, and the load-factor command ``1 - V dist_k w_s vdot_max / g^2`` at level flight."""
+    lim = energy_limits(AF.limits, AF.data)
+    va_dem = 24.0 + 10.0
+    assert va_dem < lim["va_ceiling"]  # no protection: the demand as commanded
+    st = np.zeros(N_INTEG)
+    g = _gains(w_conflict=1.0, w_edge=w_edge, acc_ki=0.0)
+    for _ in range(400):
+        o = _step(st, g=g, v_cmd=va_dem)
+    assert o[3] == 1.0 and o[7] == 1.0
+    gg = energy_gains(AF.data)
+    w_s = 1.0 + (2.0 - 1.0) * min(w_edge * (va_dem - 24.0) / (va_dem - lim["va_floor"]), 1.0)
+    assert 1.0 - o[5] == pytest.approx(24.0 * gg["dist_k"] * w_s * gg["vdot_max"] / G ** 2, rel=0.02)
+
+
+def test_in_an_excess_the_speed_weight_stays_the_conflict_weight():
+    """Throttle held at idle (the demand 4 m/s below, an energy excess): ``w_edge`` does not act, the pull is
+    ``n - 1 = V dist_k w_conflict |vdot_dem| / g^2`` with ``vdot_dem = -min(4 v_bw, vdot_max)``."""
+    gg = energy_gains(AF.data)
+    vdot_dem = -min(4.0 * gg["v_bw"], gg["vdot_max"])
+    for w_edge in (0.0, 2.0):
+        st = np.zeros(N_INTEG)
+        g = _gains(w_conflict=1.0, w_edge=w_edge, acc_ki=0.0)
+        for _ in range(400):
+            o = _step(st, g=g, v_cmd=24.0 - 4.0)
+        assert o[3] == 0.0 and o[7] == 1.0
+        assert o[5] - 1.0 == pytest.approx(24.0 * gg["dist_k"] * 1.0 * -vdot_dem / G ** 2, rel=0.02)

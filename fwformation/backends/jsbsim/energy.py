@@ -52,7 +52,14 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
   flight, ``w_s = 2`` (**airspeed priority**) below ``va_floor``, and ``w_s = w_conflict``
   (default 1: speed and height share the deficit, TECS's balanced weighting) when the
   throttle is saturated in the direction the energy error asks for, for more than about a
-  second. Below ``va_floor`` the path rate is
+  second. In a deficit (the throttle held at full) the weight rises from ``w_conflict`` towards
+  2 with the fraction of the speed margin spent, ``(va_dem - V_a) / (va_dem - va_floor)`` times
+  ``w_edge`` (default 1: linear, reaching the protection's 2 at the floor, so the weight is
+  continuous there): a speed given up integrates into along-track error and, below the
+  best-climb speed, costs climb, so the further the airspeed has gone the more of what is left
+  of the deficit goes into height. In an excess (held at idle) it stays ``w_conflict``: a faster
+  airframe sinks faster at idle (the idle descent rises with airspeed), the excess limits itself.
+  Below ``va_floor`` the path rate is
   also capped at ``us_k (V_a - va_floor) / V`` (a push, never a pull).
 * **Bank limit.** Where the bank the turn needs is beyond the limit, the load
   factor is only what holds the path's vertical demand at the limiting bank
@@ -101,7 +108,7 @@ FT = FT_M
 GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
-         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict")
+         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
@@ -119,7 +126,7 @@ N_INTEG = len(INTEG)
 #: gains an airframe's ``energy:`` section may leave out (the rest it must give)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
-            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0}
+            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -257,8 +264,8 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     n_kp, n_ki, q_kd, acc_ki, acc_i_max, alpha_kp = g[j, 7], g[j, 8], g[j, 9], g[j, 10], g[j, 11], g[j, 12]
     v_bw, vdot_max, te_ff, te_kp, te_ki, te_lead, w_speed, dist_k, climb_k, us_k = (
         g[j, 13], g[j, 14], g[j, 15], g[j, 16], g[j, 17], g[j, 18], g[j, 19], g[j, 20], g[j, 21], g[j, 22])
-    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff, w_conflict = (
-        g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29], g[j, 30])
+    qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff, w_conflict, w_edge = (
+        g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29], g[j, 30], g[j, 31])
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -335,9 +342,18 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
         st[j, 2] += e_err * dt
     # --- pitch on the energy distribution; airspeed priority on a conflict: below the floor, or while the
     # throttle stays saturated the way the energy error asks (a gust's moment of saturation is no conflict)
-    st[j, 11] += (dt / (_SATURATED_TAU_S + dt)) * ((1.0 if thr_sat else 0.0) - st[j, 11])
+    # signed: +1 held at full throttle (an energy deficit), -1 held at idle (an excess)
+    sat_dir = (1.0 if thr_free > 1.0 else -1.0) if thr_sat else 0.0
+    st[j, 11] += (dt / (_SATURATED_TAU_S + dt)) * (sat_dir - st[j, 11])
     under = va < va_floor
-    w_s = 2.0 if under else w_speed + (w_conflict - w_speed) * _clip((st[j, 11] - 0.3) / 0.4, 0.0, 1.0)
+    # in a deficit (throttle held at full) the speed weight rises from w_conflict towards 2 with the fraction of the
+    # speed margin spent, of the way from the demanded airspeed down to the floor (``w_edge``); in an excess (held
+    # at idle) it stays w_conflict: a faster airframe sinks faster at idle, the excess limits itself
+    w_c = w_conflict
+    if st[j, 11] > 0.0:
+        spent = _clip((va_dem - va) / max(va_dem - va_floor, 0.5), 0.0, 1.0)
+        w_c = w_conflict + (2.0 - w_conflict) * min(w_edge * spent, 1.0)
+    w_s = 2.0 if under else w_speed + (w_c - w_speed) * _clip((abs(st[j, 11]) - 0.3) / 0.4, 0.0, 1.0)
     gdot = gdot - dist_k * w_s * (vdot_dem - vdot) / g0
     if under:
         gdot = min(gdot, us_k * (va - va_floor) / Vd)
