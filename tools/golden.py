@@ -7,9 +7,10 @@ A restructure or an optimisation must leave the results alone; this is the check
 
 Each bundled scenario is flown on the kinematic backend and on JSBSim twice (the fast lane, and the
 generic loop through the bindings: ``FWFORMATION_JSBSIM_DIRECT=0``). ``compare`` reports, per file,
-``same`` (bit for bit) or the largest absolute difference of any numeric cell over the columns both
-recordings have (columns a later version added are named, not compared), and fails unless every
-difference is within ``--tol`` (default 0: bit for bit).
+``same`` (bit for bit) or the largest absolute and relative differences of the numeric cells over
+the columns both recordings have (the column of the largest; ``--columns`` lists every differing
+column's; columns a later version added are named, not compared), and fails unless every cell is
+within ``--atol + --rtol |recorded|`` (default 0: bit for bit; ``--tol`` is ``--atol``).
 """
 
 from __future__ import annotations
@@ -37,32 +38,41 @@ def record(out: Path, scenarios) -> None:
             print(f"{name} {tag}: exit {r.returncode}", file=sys.stderr)
 
 
-def _max_diff(a: Path, b: Path) -> tuple[float, list]:
-    """The largest absolute difference over the columns both files have (by name), and the columns
-    only the new file has (a column only the old one has, or other rows, is an infinite difference)."""
+def _diffs(a: Path, b: Path, atol: float, rtol: float):
+    """Per column both files have (by name): the largest absolute difference and the largest
+    ``|a - b| / |a|`` over its cells, and whether every cell is within ``atol + rtol |a|``; the
+    columns only the new file has. None for the first when the files cannot be compared cell by
+    cell (other rows, a column only the old one has, text against a number)."""
     with a.open() as fa, b.open() as fb:
         ra, rb = list(csv.reader(fa)), list(csv.reader(fb))
     if not ra or not rb or len(ra) != len(rb):
-        return float("inf"), []
+        return None, []
     ha, hb = ra[0], rb[0]
     if not set(ha) <= set(hb):
-        return float("inf"), []
+        return None, []
     cols = [(i, hb.index(h)) for i, h in enumerate(ha)]
     added = [h for h in hb if h not in ha]
-    worst = 0.0
+    worst = {}  # column -> [abs, rel, ok]
     for x, y in zip(ra[1:], rb[1:]):
         for i, j in cols:
             u, v = x[i], y[j]
             if u == v:
                 continue
             try:
-                worst = max(worst, abs(float(u) - float(v)))
+                fu, fv = float(u), float(v)
             except ValueError:
-                return float("inf"), added
+                return None, added
+            d = abs(fu - fv)
+            if d == 0.0:
+                continue
+            w = worst.setdefault(ha[i], [0.0, 0.0, True])
+            w[0] = max(w[0], d)
+            w[1] = max(w[1], d / abs(fu) if fu != 0.0 else float("inf"))
+            w[2] = w[2] and d <= atol + rtol * abs(fu)
     return worst, added
 
 
-def compare(ref: Path, scenarios, tol: float) -> int:
+def compare(ref: Path, scenarios, atol: float, rtol: float = 0.0, columns: bool = False) -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"golden-now-{os.getpid()}"
     record(tmp, scenarios)
     bad = 0
@@ -75,12 +85,22 @@ def compare(ref: Path, scenarios, tol: float) -> int:
         if f.read_bytes() == g.read_bytes():
             print(f"{rel}: same")
             continue
-        d, added = _max_diff(f, g)
-        ok = d <= tol
-        bad += not ok
+        worst, added = _diffs(f, g, atol, rtol)
         extra = f" (new columns: {', '.join(added)})" if added else ""
-        print(f"{rel}: " + ("same in every old column" if d == 0 else f"max |difference| {d:.3g}") + extra
-              + ("" if ok else "  FAIL"))
+        if worst is None:
+            print(f"{rel}: not comparable cell by cell{extra}  FAIL"); bad += 1
+            continue
+        ok = all(w[2] for w in worst.values())
+        bad += not ok
+        if not worst:
+            print(f"{rel}: same in every old column{extra}")
+            continue
+        top = max(worst, key=lambda c: worst[c][0])
+        print(f"{rel}: max |difference| {worst[top][0]:.3g} ({top}), max relative "
+              f"{max(w[1] for w in worst.values()):.3g}, {len(worst)} columns differ{extra}" + ("" if ok else "  FAIL"))
+        if columns:
+            for c, (d, r, cok) in sorted(worst.items(), key=lambda kv: -kv[1][0]):
+                print(f"    {c:<28} abs {d:9.3g}  rel {r:9.3g}" + ("" if cok else "  FAIL"))
     return 1 if bad else 0
 
 
@@ -89,13 +109,17 @@ def main(argv=None) -> int:
     ap.add_argument("what", choices=("record", "compare"))
     ap.add_argument("dir", type=Path)
     ap.add_argument("--scenario", action="append", help="only these (default: every bundled scenario)")
-    ap.add_argument("--tol", type=float, default=0.0, help="largest difference compare accepts (default 0)")
+    ap.add_argument("--atol", "--tol", type=float, default=0.0, dest="atol",
+                    help="largest absolute difference of a cell compare accepts (default 0)")
+    ap.add_argument("--rtol", type=float, default=0.0,
+                    help="and relative to the recorded value: a cell passes within atol + rtol |recorded| (default 0)")
+    ap.add_argument("--columns", action="store_true", help="list every differing column's largest differences")
     a = ap.parse_args(argv)
     names = a.scenario or SCENARIOS
     if a.what == "record":
         record(a.dir, names)
         return 0
-    return compare(a.dir, names, a.tol)
+    return compare(a.dir, names, a.atol, a.rtol, a.columns)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.config.links import link_schedule
@@ -517,6 +518,113 @@ def _ages(table, edges, down_b, start, rows, dt, ages, down):
             down[q, i] = 1.0 if down_b[k, i] else 0.0
 
 
+# ------------------------------------------------------------------ the generic loop's entries
+# Numba unboxes every array of an argument tuple on every call, about 0.1 us an array: 3 us for the
+# 25 of :meth:`Knowledge.arrays`, twice a step. The generic loop's entries take the tuple as one
+# integer instead, the address of a table that describes each of its arrays once for the run
+# (``_TSLOT`` int64 per array: data address, then its shape), as the JSBSim lane does with its own
+# arguments; only the step's fresh arrays (the configurations, the controller's outputs) are
+# passed as arrays. The kernels are the same, on the same arrays: the results are too.
+_TSLOT = 4
+#: the tuple's arrays: (dtype letter, dimensions), in its order
+_TKINDS = ("i1 f1 i2 i2 i1 b2 f3 f2 f2 i1 f2 f2 f2 f3 i2 f3 f2 i2 f2 b1 f3 f3 f2 i2 f2").split()
+_TDTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_}
+
+
+def _pointer(numba_type):
+    @intrinsic
+    def as_pointer(typingctx, addr):
+        sig = types.CPointer(numba_type)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_data_type(numba_type).as_pointer())
+
+        return sig, codegen
+
+    return as_pointer
+
+
+_f64p, _i64p, _b8p = _pointer(types.float64), _pointer(types.int64), _pointer(types.boolean)
+
+
+# the table's readers: slot a as an array of int64 (i), float64 (f) or bool (b), of 1-3 dimensions
+@njit(cache=True, inline="always")
+def _ti1(t, a):
+    o = _TSLOT * a
+    return carray(_i64p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True, inline="always")
+def _ti2(t, a):
+    o = _TSLOT * a
+    return carray(_i64p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True, inline="always")
+def _tf1(t, a):
+    o = _TSLOT * a
+    return carray(_f64p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True, inline="always")
+def _tf2(t, a):
+    o = _TSLOT * a
+    return carray(_f64p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True, inline="always")
+def _tf3(t, a):
+    o = _TSLOT * a
+    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3]))
+
+
+@njit(cache=True, inline="always")
+def _tb1(t, a):
+    o = _TSLOT * a
+    return carray(_b8p(t[o]), (t[o + 1],))
+
+
+@njit(cache=True, inline="always")
+def _tb2(t, a):
+    o = _TSLOT * a
+    return carray(_b8p(t[o]), (t[o + 1], t[o + 2]))
+
+
+@njit(cache=True, inline="always")
+def _kt_of(addr):
+    """The kernels' tuple (:meth:`Knowledge.arrays`) from the table at ``addr`` (its order: ``_TKINDS``)."""
+    t = carray(_i64p(addr), (_TSLOT * 25,))
+    return (_ti1(t, 0), _tf1(t, 1), _ti2(t, 2), _ti2(t, 3), _ti1(t, 4), _tb2(t, 5), _tf3(t, 6), _tf2(t, 7),
+            _tf2(t, 8), _ti1(t, 9), _tf2(t, 10), _tf2(t, 11), _tf2(t, 12), _tf3(t, 13), _ti2(t, 14), _tf3(t, 15),
+            _tf2(t, 16), _ti2(t, 17), _tf2(t, 18), _tb1(t, 19), _tf3(t, 20), _tf3(t, 21), _tf2(t, 22), _ti2(t, 23),
+            _tf2(t, 24))
+
+
+@njit(cache=True, error_model="numpy")
+def _before_at(k, addr, g):
+    """:func:`know_before` on the tuple the table at ``addr`` describes."""
+    return know_before(k, _kt_of(addr), g)
+
+
+@njit(cache=True, error_model="numpy")
+def _after_at(k, addr, g, gs, g_ref, src, cmd, R_bar, pe, ae):
+    """:func:`know_after` on the tuple the table at ``addr`` describes."""
+    know_after(k, _kt_of(addr), g, gs, g_ref, src, cmd, R_bar, pe, ae)
+
+
+def _table_of(arrays) -> np.ndarray:
+    """The table of the kernels' tuple (int64, ``_TSLOT`` per array); the arrays must outlive it."""
+    tab = np.zeros(_TSLOT * len(_TKINDS), dtype=np.int64)
+    for a, (kind, x) in enumerate(zip(_TKINDS, arrays)):
+        want = _TDTYPES[kind[0]]
+        if x.dtype != want or x.ndim != int(kind[1]) or not x.flags.c_contiguous:  # pragma: no cover - built here
+            raise TypeError(f"knowledge array {a}: want a C-contiguous {want.__name__} array of {kind[1]} "
+                            f"dimensions, got {x.dtype} {x.shape}")
+        tab[_TSLOT * a] = x.ctypes.data
+        tab[_TSLOT * a + 1:_TSLOT * a + 1 + x.ndim] = x.shape
+    return tab
+
+
 # ------------------------------------------------------------------ the run's arrays
 def _entry_point(dispatcher, args):
     """The compiled function for ``args``' types, called without Numba's dispatcher: its typing of
@@ -633,9 +741,9 @@ class Knowledge:
         self.est = np.zeros((len(KNOWLEDGE_COLUMNS), K + 1, n))
         self._sq = np.zeros((2, n))  # the sums of the squared estimate errors of the steps handed over
         self._sq_rows = 0
-        self._before = self._after = None
         self._arrays = (ki, kf, recv, edges, eoff, down, hist, pv, pstep, pv_s, hold, kfx, prev, pend, samp, gains,
                         sig, rng, attN, self.sensed, g_seen, self.est, np.zeros((n, 6)), dagi, dagf)
+        self._tabulate()
 
     # ------------------------------------------------------------ the loop's side
     def chunk(self, rows: int) -> None:
@@ -646,7 +754,14 @@ class Knowledge:
         if rows != self.est.shape[1]:
             self.est = np.zeros((len(KNOWLEDGE_COLUMNS), rows, self.n))
             self._arrays = self._arrays[:21] + (self.est,) + self._arrays[22:]
-            self._before = self._after = None
+            self._tabulate()
+
+    def _tabulate(self) -> None:
+        """The table of :meth:`arrays` for the generic loop's entries (``self._addr`` its address; the
+        arrays it describes are held by ``self._arrays`` for as long as it is used)."""
+        self._table = _table_of(self._arrays)
+        self._addr = int(self._table.ctypes.data)
+        self._before = self._after = None
 
     def arrays(self) -> tuple:
         """The kernels' tuple (what :func:`know_before` and :func:`know_after` take)."""
@@ -659,9 +774,9 @@ class Knowledge:
 
     def before(self, k: int, g: np.ndarray):
         """Generic loop: ``(configurations for the controller, views argument or None)`` at step ``k``."""
-        args = (k, self._arrays, np.ascontiguousarray(g, dtype=np.float64))
+        args = (k, self._addr, np.ascontiguousarray(g, dtype=np.float64))
         if self._before is None:
-            self._before = _entry_point(know_before, args)
+            self._before = _entry_point(_before_at, args)
         gs = self._before(*args)
         views = (self._arrays[4], self._arrays[7], self._arrays[10]) if self.links is not None else None
         return gs, views
@@ -669,11 +784,11 @@ class Knowledge:
     def after(self, k: int, g, gs, g_ref, src, out) -> None:
         """Generic loop: after the controller's step ``k``; ``out`` (ControlOutput) gets the true errors."""
         f64 = np.ascontiguousarray
-        args = (k, self._arrays, f64(g, dtype=np.float64), f64(gs, dtype=np.float64),
+        args = (k, self._addr, f64(g, dtype=np.float64), f64(gs, dtype=np.float64),
                 f64(g_ref, dtype=np.float64).reshape(1, 4, 4), f64(src, dtype=np.float64),
                 f64(out.cmd, dtype=np.float64), f64(out.R_bar, dtype=np.float64), out.pos_err_m, out.att_err_rad)
         if self._after is None:
-            self._after = _entry_point(know_after, args)
+            self._after = _entry_point(_after_at, args)
         self._after(*args)
 
     # ------------------------------------------------------------ the recording's side
