@@ -18,14 +18,17 @@ beside the controller step itself (``formation.kernels._step`` on the same state
 * the links' views (each edge's parent carried to now) and the fallbacks;
 * the broadcast ring and the recording block (``know_after`` less the next);
 * the slot errors against the true states (the true virtual parents), alone;
-* the loop's two calls per step (``Knowledge.before``/``after`` from Python: the argument
-  conversion and the compiled entry points), whole, on the same state: what they cost beyond
-  their kernels is the Python side.
+* the two kernels (``know_before``, ``know_after``) one after the other in one compiled loop, and
+  the loop's two calls per step from Python (``Knowledge.before``/``after``: the argument
+  conversion and the compiled entry points, which take the kernels' arrays as one table address),
+  and the same calls with the 25-array tuple unboxed at each call (the entries before the table),
+  interleaved, on the same state: what the calls cost beyond the compiled loop is the Python side.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -42,6 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
     from numba import njit
 
     from bench import BENCH_LINKS, BENCH_SENSORS, swarm_dict
@@ -101,16 +105,40 @@ def main(argv=None) -> int:
         best = min(_timed(lambda kt: run(which, kt, g, gref, xi, cmd, R_bar, pe, ae, *a, args.steps), fresh())
                    for _ in range(args.repeats))
         out[names[which]] = best / (args.steps + 1) * 1e6
-    # the loop's own two calls per step, from Python, as simulate makes them
+    # the two kernels together, one step after the other, in one compiled loop: what the calls from
+    # Python cost beyond this is the Python side alone (the pieces above share the cache less)
+    @njit
+    def together(kt, g, gref, cmd, R_bar, pe, ae, m):
+        for k in range(m + 1):
+            gs = kw.know_before(k, kt, g)
+            kw.know_after(k, kt, g, gs, gref, cmd, cmd, R_bar, pe, ae)
+    together(fresh(), g, gref, cmd, R_bar, pe, ae, 1)
+
+    # the loop's own two calls per step, from Python, as simulate makes them: through the table's
+    # entries (Knowledge.before/after), and through the tuple's (the 25 arrays unboxed each call,
+    # as before the table), interleaved
     from fwformation.formation.controller import ControlOutput
 
-    def calls(kn):
+    def calls(kn, legacy=False):
         gg = g.copy()
+        if legacy:
+            kt = kn.arrays()
+            b = kw._entry_point(kw.know_before, (0, kt, gg))
+            f64 = np.ascontiguousarray
         t0 = time.perf_counter()
         for k in range(args.steps + 1):
-            gs, _views = kn.before(k, gg)
             o = ControlOutput(cmd, cmd, np.zeros(n, dtype=bool), pe.copy(), ae.copy(), R_bar, None)
-            kn.after(k, gg, gs, gref[0], cmd, o)
+            if legacy:
+                gs = b(k, kt, f64(gg, dtype=np.float64))
+                a_args = (k, kt, f64(gg, dtype=np.float64), f64(gs, dtype=np.float64),
+                          f64(gref[0], dtype=np.float64).reshape(1, 4, 4), f64(cmd, dtype=np.float64),
+                          f64(o.cmd, dtype=np.float64), f64(o.R_bar, dtype=np.float64), o.pos_err_m, o.att_err_rad)
+                if k == 0:
+                    a = kw._entry_point(kw.know_after, a_args)
+                a(*a_args)
+            else:
+                gs, _views = kn.before(k, gg)
+                kn.after(k, gg, gs, gref[0], cmd, o)
         return time.perf_counter() - t0
 
     def fresh_kn():
@@ -119,14 +147,24 @@ def main(argv=None) -> int:
         kn.arrays()[6][:] = ring
         return kn
     calls(fresh_kn())
-    best = min(calls(fresh_kn()) for _ in range(args.repeats))
-    whole = best / (args.steps + 1) * 1e6
+    calls(fresh_kn(), True)
+    best = {"table": [], "tuple": [], "together": []}
+    for _ in range(args.repeats):  # interleaved: the machine's load falls on all three alike
+        best["table"].append(calls(fresh_kn()))
+        best["tuple"].append(calls(fresh_kn(), True))
+        best["together"].append(_timed(lambda kt: together(kt, g, gref, cmd, R_bar, pe, ae, args.steps), fresh()))
+    per = {key: min(v) / (args.steps + 1) * 1e6 for key, v in best.items()}
     kernels = sum(out[names[w]] for w in (1, 2, 3, 4))
-    out["the loop's two calls, whole (Python + kernels)"] = whole
-    out["  of which the Python side (whole less the kernels)"] = whole - kernels
+    out["the two kernels together, one compiled loop"] = per["together"]
+    out["  beyond the pieces alone (the pieces sharing the cache)"] = per["together"] - kernels
+    out["the loop's two calls from Python, whole (table entries, now)"] = per["table"]
+    out["  of which the Python side (beyond the compiled loop) "] = per["table"] - per["together"]
+    out["the loop's two calls from Python, whole (tuple entries, before)"] = per["tuple"]
+    out["  of which the Python side (beyond the compiled loop)"] = per["tuple"] - per["together"]
     E = int(sum(len(p) for p in scn.dag.parents))
     multi = int(sum(len(p) > 1 for p in scn.dag.parents))
-    print(f"N = {n} agents, {E} edges, {multi} followers with two parents; fastest of {args.repeats}, us per control step")
+    print(f"N = {n} agents, {E} edges, {multi} followers with two parents; fastest of {args.repeats}, us per control step;"
+          f" load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} now")
     for name, us in out.items():
         print(f"  {name:<62} {us:8.1f}")
     return 0

@@ -17,7 +17,9 @@ Corrections to the paper (each has a test in ``tests/unit/test_feasibility.py``)
   picks ``psi_bar`` off by pi and gives ``v_F^x = -|tau|``: a slot that flies
   backwards. :func:`feasible_attitude` uses ``psi = atan2(tau_y, tau_x)``,
   ``theta = atan2(-tau_z, hypot(tau_x, tau_y))`` so ``v_F^x = |tau| > 0`` always;
-  ``form="paper"`` keeps the printed formulas for comparison.
+  ``form="paper"`` keeps the printed formulas for comparison. Both are the scalar kernel
+  :func:`fwformation.formation.laws.feasible_attitude` (the one source, which the compiled
+  controller calls too); :func:`feasible_attitude` is its batched wrapper.
 * In the proof of Theorem 1, eq. (32) is obtained from (30) cos(phi) **minus**
   (31) sin(phi), not plus; the result (32) itself is right.
 * Corollary 1 gives a sufficient condition (``omega_L = 0`` or
@@ -33,9 +35,13 @@ Corrections to the paper (each has a test in ``tests/unit/test_feasibility.py``)
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from fwformation.geometry.frames import euler_to_R
+import numpy as np
+from numba import njit
+
+from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
+from fwformation.formation import laws
 from fwformation.geometry.lie import check_matrices, check_vectors
 
 __all__ = [
@@ -94,18 +100,30 @@ def feasible_attitude(omega_L, v_L, p_bar, phi_bar=0.0, form: str = "atan2"):
         raise ValueError(
             "omega_L x p_bar + v_L = 0: the slot does not move, no fixed-wing attitude is feasible"
         )
-    tx, ty, tz = tau[..., 0], tau[..., 1], tau[..., 2]
-    if form == "atan2":
-        psi = np.arctan2(ty, tx)
-        theta = np.arctan2(-tz, np.hypot(tx, ty))
-    elif form == "paper":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            psi = np.arctan(ty / tx)
-            theta = -np.arctan(tz / (np.cos(psi) * tx + np.sin(psi) * ty))
-    else:
+    if form not in ("atan2", "paper"):
         raise ValueError(f"form must be 'atan2' or 'paper', got {form!r}")
-    phi = np.broadcast_to(np.asarray(phi_bar, dtype=float), psi.shape).copy()
-    return euler_to_R(phi, theta, psi), (phi, theta, psi)
+    shape = tau.shape[:-1]
+    phi = np.broadcast_to(np.asarray(phi_bar, dtype=float), shape).copy()
+    m = int(np.prod(shape, dtype=np.int64))
+    R = np.empty((m, 3, 3))
+    ang = np.empty((m, 2))
+    # the roll's cosine and sine by numpy, as the compiled controller's tables hold them
+    _attitude_all(np.ascontiguousarray(tau, dtype=np.float64).reshape(m, 3), np.cos(phi).reshape(m),
+                  np.sin(phi).reshape(m), form == "paper", R, ang)
+    return R.reshape(shape + (3, 3)), (phi, ang[:, 0].reshape(shape), ang[:, 1].reshape(shape))
+
+
+@njit(cache=True, error_model="numpy")
+def _attitude_all(tau, cphi, sphi, paper, R, ang):
+    """:func:`fwformation.formation.laws.feasible_attitude` for every row; ``ang`` (m, 2) gets
+    ``(theta, psi)`` from their cosines and sines."""
+    for i in range(tau.shape[0]):
+        Rb, ct, st, cp, sp = laws.feasible_attitude(tau[i, 0], tau[i, 1], tau[i, 2], cphi[i], sphi[i], paper)
+        for a in range(3):
+            for b in range(3):
+                R[i, a, b] = Rb[3 * a + b]
+        ang[i, 0] = math.atan2(st, ct)
+        ang[i, 1] = math.atan2(sp, cp)
 
 
 def nonholonomic_residual(omega_L, v_L, p_bar, R_bar) -> np.ndarray:

@@ -12,8 +12,10 @@ Jacobians and their coupling block) are applied to vectors in closed form, so
 nothing is allocated per agent and a controller step costs a fraction of a
 microsecond per agent (``tools/bench.py``). Theorem 3 and the saturation are
 the scalar kernels of :mod:`fwformation.formation.laws`, which the numpy API
-(:mod:`fwformation.formation.control`) wraps too; for the rest (the virtual
-parents, Theorem 1) the numpy controller stays the readable reference:
+(:mod:`fwformation.formation.control`) wraps too, and so is Theorem 1's slot
+attitude (wrapped by :func:`fwformation.formation.feasibility.feasible_attitude`);
+for the rest (the virtual parents over the DAG) the numpy controller stays the
+readable reference:
 ``tests/equivalence/test_fastctrl.py`` checks the two agree to 1e-10 on random
 states and over whole runs.
 
@@ -64,8 +66,6 @@ from fwformation.geometry.kernels import (  # noqa: E402
     se3_log as _se3_log,
     se3_exp as _se3_exp,
     ad_inv as _ad_inv,
-    euler_cs as _euler_cs,
-    euler_R as _euler_R,
     SER as _SER,
     NEAR_PI as _NEAR_PI,
     I3 as _I3,
@@ -209,18 +209,8 @@ def _step(order, ia, fa, cfg, cf, R_prev, rates, g_ref, xi_ref, g, src, cmd, raw
             return k
         if ia[k, _IA_IDENT]:
             Rb = _I3
-        elif paper_form:
-            psi = math.atan(ty / tx) if tx != 0.0 else math.copysign(math.pi / 2, ty)
-            den = math.cos(psi) * tx + math.sin(psi) * ty
-            th = -math.atan(tz / den) if den != 0.0 else -math.copysign(math.pi / 2, tz)
-            Rb = _euler_R(fa[k, _FA_PHI], th, psi)
-        else:
-            # psi = atan2(ty, tx), theta = atan2(-tz, hypot(tx, ty)): their cosines
-            # and sines are the direction cosines of tau (no trigonometry needed)
-            h = math.sqrt(tx * tx + ty * ty)
-            tn = math.sqrt(h * h + tz * tz)
-            cp, sp = (tx / h, ty / h) if h > 0.0 else (1.0, 0.0)
-            Rb = _euler_cs(fa[k, _FA_CPHI], fa[k, _FA_SPHI], h / tn, -tz / tn, cp, sp)
+        else:  # Theorem 1 (fwformation.formation.laws, the one source)
+            Rb, _ct, _st, _cp, _sp = _laws.feasible_attitude(tx, ty, tz, fa[k, _FA_CPHI], fa[k, _FA_SPHI], paper_form)
         for i in range(3):
             for j in range(3):
                 R_bar[k, i, j] = Rb[3 * i + j]

@@ -1,11 +1,14 @@
-"""The paper's control law (Theorem 3) and the input saturation, once: scalar Numba kernels.
+"""The paper's slot attitude (Theorem 1), control law (Theorem 3) and the input saturation, once:
+scalar Numba kernels.
 
-The only implementation of these formulas. :mod:`fwformation.formation.control` is the
-batched numpy API over them (its functions loop over the batch in compiled code and call
-these), and the compiled controller step (:func:`fwformation.formation.kernels._step`) calls
-them agent by agent; ``NUMBA_DISABLE_JIT=1`` runs the same source as Python. The
-independent oracles (scipy's ``logm``, the rotations ``R_y``, ``R_z`` of eqs. (46)-(48), the
-closed-loop convergence) are in ``tests/unit/test_control.py``.
+The only implementation of these formulas. :mod:`fwformation.formation.control` and
+:func:`fwformation.formation.feasibility.feasible_attitude` are the batched numpy API over them
+(their functions loop over the batch in compiled code and call these), and the compiled
+controller step (:func:`fwformation.formation.kernels._step`) calls them agent by agent;
+``NUMBA_DISABLE_JIT=1`` runs the same source as Python. The independent oracles (scipy's
+``logm``, the rotations ``R_y``, ``R_z`` of eqs. (46)-(48), the closed-loop convergence; for
+Theorem 1 Lemma 2's residual, the adjoint's virtual-leader velocity, the body x-axis along
+``tau``) are in ``tests/unit/test_control.py`` and ``tests/unit/test_feasibility.py``.
 
 Conventions of :mod:`fwformation.geometry.kernels`: vectors are 3-tuples, rotations row-major
 9-tuples, twists ``(omega, v)`` in the body frame (FRD), rad/s and m/s.
@@ -18,9 +21,43 @@ import math
 from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
-from fwformation.geometry.kernels import ad_inv, add, mtm, mtv, scale, se3_log, sub
+from fwformation.geometry.kernels import ad_inv, add, euler_cs, mtm, mtv, scale, se3_log, sub
 
-__all__ = ["standard_velocity", "omega_ad", "nonholonomic", "saturate"]
+__all__ = ["feasible_attitude", "standard_velocity", "omega_ad", "nonholonomic", "saturate"]
+
+
+@njit(cache=True, error_model="numpy")
+def feasible_attitude(tx, ty, tz, cphi, sphi, paper):
+    """Theorem 1's slot attitude for the slot velocity ``tau = (tx, ty, tz)`` (m/s, parent body frame).
+
+    ``R_bar = R_z(psi) R_y(theta) R_x(phi_bar)``, which turns the body x-axis onto ``tau`` (Lemma 2:
+    ``R_bar^T tau = (|tau|, 0, 0)``), with the free roll ``phi_bar`` given by its cosine and sine.
+    The corrected branch (``paper`` false): ``psi = atan2(ty, tx)``, ``theta = atan2(-tz, hypot(tx,
+    ty))``, whose cosines and sines are the direction cosines of ``tau`` (no trigonometry:
+    ``cos psi = tx / h``, ``sin psi = ty / h``, ``cos theta = h / |tau|``, ``sin theta = -tz / |tau|``,
+    ``h = hypot(tx, ty)``; ``psi = 0`` when ``h = 0``). ``paper`` true: eqs. (27)-(28) as printed,
+    ``psi = arctan(ty / tx)``, ``theta = -arctan(tz / (cos psi tx + sin psi ty))`` (pi/2 with the
+    numerator's sign where a denominator vanishes), the branch that flies backwards when ``tx < 0``.
+    The caller checks ``|tau| > 0`` (a slot that does not move has no feasible attitude).
+
+    Returns
+    -------
+    R_bar : 9-tuple
+        Row-major, slot body frame to the parent's body frame.
+    (cos theta, sin theta, cos psi, sin psi) : floats
+    """
+    if paper:
+        psi = math.atan(ty / tx) if tx != 0.0 else math.copysign(math.pi / 2, ty)
+        cp, sp = math.cos(psi), math.sin(psi)
+        den = cp * tx + sp * ty
+        th = -math.atan(tz / den) if den != 0.0 else -math.copysign(math.pi / 2, tz)
+        ct, st = math.cos(th), math.sin(th)
+    else:
+        h = math.sqrt(tx * tx + ty * ty)
+        tn = math.sqrt(h * h + tz * tz)
+        cp, sp = (tx / h, ty / h) if h > 0.0 else (1.0, 0.0)
+        ct, st = h / tn, -tz / tn
+    return euler_cs(cphi, sphi, ct, st, cp, sp), ct, st, cp, sp
 
 
 @njit(cache=True, error_model="numpy")

@@ -66,6 +66,60 @@ def test_feasible_attitude_satisfies_lemma2_and_flies_forward(omega, v, p, phi_b
 
 
 @FAST
+@given(st.tuples(*(st.floats(-40.0, 40.0),) * 3).map(np.array), roll_st, st.booleans())
+def test_theorem1_kernel_closed_form(tau, phi_bar, paper):
+    """The one implementation of Theorem 1 (the scalar kernel both the numpy API and the compiled
+    controller call), judged by its defining properties: a proper rotation whose body x-axis is
+    ``tau / |tau|`` (so ``R_bar^T tau = (|tau|, 0, 0)``, Lemma 2), whose roll about that axis is the
+    free ``phi_bar`` (``R_bar = R_bar(0) R_x(phi_bar)``, the wing of ``R_bar(0)`` level in the parent's
+    frame), with the positive-airspeed branch unless ``paper`` (eqs. (27)-(28): ``cos psi >= 0``)."""
+    from fwformation.formation.laws import feasible_attitude as kernel
+    n = np.linalg.norm(tau)
+    assume(n > 1e-3 and (not paper or abs(tau[0]) > 1e-3))
+    R9, ct, st_, cp, sp = kernel(*tau, np.cos(phi_bar), np.sin(phi_bar), paper)
+    R = np.array(R9).reshape(3, 3)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-13)
+    x_axis = tau / n if not paper or tau[0] > 0 else -tau / n  # the printed form flies backwards when tau_x < 0
+    np.testing.assert_allclose(R[:, 0], x_axis, atol=1e-13)
+    np.testing.assert_allclose(R.T @ tau, [np.sign(x_axis @ tau) * n, 0, 0], atol=1e-12 * n)
+    R0 = np.array(kernel(*tau, 1.0, 0.0, paper)[0]).reshape(3, 3)
+    assert R0[2, 1] == pytest.approx(0.0, abs=1e-15)  # zero roll: the body y-axis horizontal
+    c, s_ = np.cos(phi_bar), np.sin(phi_bar)
+    np.testing.assert_allclose(R, R0 @ np.array([[1, 0, 0], [0, c, -s_], [0, s_, c]]), atol=1e-14)
+    # the returned cosines and sines are those of the Euler angles R_bar is made of
+    assert ct ** 2 + st_ ** 2 == pytest.approx(1.0, abs=1e-15) and cp ** 2 + sp ** 2 == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(R, frames.euler_to_R(phi_bar, np.arctan2(st_, ct), np.arctan2(sp, cp)), atol=1e-14)
+    if paper:
+        assert cp >= 0.0
+
+
+def test_compiled_controller_slot_attitude_is_theorem1():
+    """The compiled controller's ``R_bar`` of each one-parent follower, against Theorem 1 from the
+    parent's twist in closed form (``tau = omega_P x p_bar + v_P`` by ``np.cross``): the body x-axis
+    along ``tau``, the roll the configured one; not against the numpy controller."""
+    from fwformation.config.scenario import bundled_dir, load_scenario
+    from fwformation.formation.ideal import initial_configurations
+    from fwformation.formation.kernels import FastFormationController
+    scn = load_scenario(bundled_dir("scenarios") / "paper_5_helix.yaml")
+    rng = np.random.default_rng(5)
+    g = initial_configurations(scn) @ lie.se3_exp(rng.normal(scale=[0.1, 0.1, 0.1, 3, 3, 3], size=(scn.dag.n, 6)))
+    xi = rng.normal(scale=[0.05] * 3 + [2, 0.5, 0.5], size=(scn.dag.n, 6)) + [0, 0, 0, 20, 0, 0]
+    out = FastFormationController(scn).step(scn.reference.g0, scn.reference.twist(0.0), g, xi)
+    checked = 0
+    for k, (par, a) in enumerate(zip(scn.dag.parents, scn.agents)):
+        if len(par) != 1 or a.attitude == "identity":
+            continue
+        tau = tau_of(xi[par[0], :3], xi[par[0], 3:], np.asarray(a.offset_m, dtype=float))
+        Rb = out.R_bar[k]
+        np.testing.assert_allclose(Rb[:, 0], tau / np.linalg.norm(tau), atol=1e-13)
+        R0 = frames.euler_to_R(0.0, np.arctan2(-tau[2], np.hypot(tau[0], tau[1])), np.arctan2(tau[1], tau[0]))
+        np.testing.assert_allclose(Rb, R0 @ frames.euler_to_R(a.phi_bar_rad, 0.0, 0.0), atol=1e-13)
+        checked += 1
+    assert checked >= 2
+
+
+@FAST
 @given(omega_st, speed_st, pbar_st, roll_st)
 def test_paper_form_agrees_when_tau_x_positive(omega, v, p, phi_bar):
     vL = np.array([v, 0.0, 0.0])
