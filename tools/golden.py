@@ -4,6 +4,7 @@ A restructure or an optimisation must leave the results alone; this is the check
 
     python tools/golden.py record /tmp/golden          # before the change
     python tools/golden.py compare /tmp/golden         # after it: exit 0 when every CSV is the same
+    python tools/golden.py diff DIR_A DIR_B            # any two recordings made earlier (CSVs only)
 
 Each bundled scenario is flown on the kinematic backend and on JSBSim twice (the fast lane, and the
 generic loop through the bindings: ``FWFORMATION_JSBSIM_DIRECT=0``). ``compare`` reports, per file,
@@ -75,10 +76,16 @@ def _diffs(a: Path, b: Path, atol: float, rtol: float):
 def compare(ref: Path, scenarios, atol: float, rtol: float = 0.0, columns: bool = False) -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"golden-now-{os.getpid()}"
     record(tmp, scenarios)
+    return diff(ref, tmp, atol, rtol, columns)
+
+
+def diff(ref: Path, now: Path, atol: float, rtol: float = 0.0, columns: bool = False) -> int:
+    """Compare every CSV under ``ref`` with the one at the same place under ``now`` (any two
+    recordings: this tool's, ``tools/knowledge_golden.py``'s); 1 when one differs beyond the tolerance."""
     bad = 0
     for f in sorted(ref.rglob("*.csv")):
         rel = f.relative_to(ref)
-        g = tmp / rel
+        g = now / rel
         if not g.exists():
             print(f"{rel}: missing now"); bad += 1
             continue
@@ -106,8 +113,9 @@ def compare(ref: Path, scenarios, atol: float, rtol: float = 0.0, columns: bool 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("record", "compare"))
+    ap.add_argument("what", choices=("record", "compare", "diff"))
     ap.add_argument("dir", type=Path)
+    ap.add_argument("other", type=Path, nargs="?", help="diff: the second recording (compared with dir)")
     ap.add_argument("--scenario", action="append", help="only these (default: every bundled scenario)")
     ap.add_argument("--atol", "--tol", type=float, default=0.0, dest="atol",
                     help="largest absolute difference of a cell compare accepts (default 0)")
@@ -119,6 +127,10 @@ def main(argv=None) -> int:
     if a.what == "record":
         record(a.dir, names)
         return 0
+    if a.what == "diff":
+        if a.other is None:
+            ap.error("diff needs two directories")
+        return diff(a.dir, a.other, a.atol, a.rtol, a.columns)
     return compare(a.dir, names, a.atol, a.rtol, a.columns)
 
 
