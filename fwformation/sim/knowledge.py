@@ -245,10 +245,8 @@ def _estimate(k, ki, kf, g, kfx, prev, pend, samp, gains, sig, rng, attN, sensed
             for a in range(3):
                 for b in range(3):
                     g_seen[i, a, b] = g[i, a, b]
-        for a in range(3):
+        for a in range(3):  # (the bottom row (0, 0, 0, 1) is written once, by Knowledge)
             g_seen[i, a, 3] = kfx[i, a] if gnss and on else g[i, a, 3]
-            g_seen[i, 3, a] = 0.0
-        g_seen[i, 3, 3] = 1.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -711,6 +709,7 @@ class Knowledge:
         attN[:, [0, 4, 8]] = 1.0
         self.sensed = np.ones(n, dtype=np.bool_) if sensed is None else np.asarray(sensed, dtype=np.bool_)
         g_seen = np.zeros((n, 4, 4)) if self.sensors is not None else d[20]
+        g_seen[:, 3, 3] = 1.0  # the estimates' bottom row, (0, 0, 0, 1) for the whole run
         if self.sensors is not None:
             sp = self.sensors
             ss = np.random.SeedSequence([int(scn.seed), SENSOR_STREAM])
