@@ -47,7 +47,8 @@ def test_feasible_attitude_satisfies_lemma2_and_flies_forward(omega, v, p, phi_b
     np.testing.assert_allclose(R_bar.T @ R_bar, np.eye(3), atol=1e-14)
     assert np.linalg.det(R_bar) == pytest.approx(1.0, abs=1e-13)
     assert phi == pytest.approx(phi_bar, abs=0)
-    np.testing.assert_allclose(R_bar, frames.euler_to_R(phi, theta, psi), atol=0)
+    # (R_bar is built from the direction cosines of tau, the angles are their atan2: to rounding)
+    np.testing.assert_allclose(R_bar, frames.euler_to_R(phi, theta, psi), rtol=0, atol=1e-15)
     # Lemma 2: the residual vanishes
     np.testing.assert_allclose(fz.nonholonomic_residual(omega, vL, p, R_bar), 0.0,
                                atol=1e-12 * (1 + np.linalg.norm(tau)))
