@@ -30,8 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.config.links import link_schedule
@@ -45,6 +44,7 @@ from fwformation.geometry.kernels import se3_exp as _se3_exp
 from fwformation.geometry.kernels import se3_log as _se3_log
 from fwformation.geometry.kernels import so3_log as _so3_log
 from fwformation.geometry.kernels import sub as _sub
+from fwformation.sim import argtable as _at
 
 __all__ = ["Knowledge", "know_before", "know_after", "inner_loop_inputs", "normal_fill", "KNOWLEDGE_COLUMNS"]
 
@@ -520,8 +520,8 @@ def _ages(table, edges, down_b, start, rows, dt, ages, down):
 # Numba unboxes every array of an argument tuple on every call, about 0.1 us an array: 3 us for the
 # 25 of :meth:`Knowledge.arrays`, twice a step. The generic loop's entries take the tuple as one
 # integer instead, the address of a table that describes each of its arrays once for the run
-# (``_TSLOT`` int64 per array: data address, then its shape), as the JSBSim lane does with its own
-# arguments; only the step's fresh arrays (the configurations, the controller's outputs) are
+# (``_TSLOT`` int64 per array: data address, then its shape; the readers of fwformation.sim.argtable),
+# as the JSBSim lane does with its own arguments; only the step's fresh arrays (the configurations, the controller's outputs) are
 # passed as arrays. The kernels are the same, on the same arrays: the results are too.
 _TSLOT = 4
 #: the tuple's arrays: (dtype letter, dimensions), in its order
@@ -529,73 +529,14 @@ _TKINDS = ("i1 f1 i2 i2 i1 b2 f3 f2 f2 i1 f2 f2 f2 f3 i2 f3 f2 i2 f2 b1 f3 f3 f2
 _TDTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_}
 
 
-def _pointer(numba_type):
-    @intrinsic
-    def as_pointer(typingctx, addr):
-        sig = types.CPointer(numba_type)(types.int64)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_data_type(numba_type).as_pointer())
-
-        return sig, codegen
-
-    return as_pointer
-
-
-_f64p, _i64p, _b8p = _pointer(types.float64), _pointer(types.int64), _pointer(types.boolean)
-
-
-# the table's readers: slot a as an array of int64 (i), float64 (f) or bool (b), of 1-3 dimensions
-@njit(cache=True, inline="always")
-def _ti1(t, a):
-    o = _TSLOT * a
-    return carray(_i64p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True, inline="always")
-def _ti2(t, a):
-    o = _TSLOT * a
-    return carray(_i64p(t[o]), (t[o + 1], t[o + 2]))
-
-
-@njit(cache=True, inline="always")
-def _tf1(t, a):
-    o = _TSLOT * a
-    return carray(_f64p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True, inline="always")
-def _tf2(t, a):
-    o = _TSLOT * a
-    return carray(_f64p(t[o]), (t[o + 1], t[o + 2]))
-
-
-@njit(cache=True, inline="always")
-def _tf3(t, a):
-    o = _TSLOT * a
-    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3]))
-
-
-@njit(cache=True, inline="always")
-def _tb1(t, a):
-    o = _TSLOT * a
-    return carray(_b8p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True, inline="always")
-def _tb2(t, a):
-    o = _TSLOT * a
-    return carray(_b8p(t[o]), (t[o + 1], t[o + 2]))
-
-
 @njit(cache=True, inline="always")
 def _kt_of(addr):
     """The kernels' tuple (:meth:`Knowledge.arrays`) from the table at ``addr`` (its order: ``_TKINDS``)."""
-    t = carray(_i64p(addr), (_TSLOT * 25,))
-    return (_ti1(t, 0), _tf1(t, 1), _ti2(t, 2), _ti2(t, 3), _ti1(t, 4), _tb2(t, 5), _tf3(t, 6), _tf2(t, 7),
-            _tf2(t, 8), _ti1(t, 9), _tf2(t, 10), _tf2(t, 11), _tf2(t, 12), _tf3(t, 13), _ti2(t, 14), _tf3(t, 15),
-            _tf2(t, 16), _ti2(t, 17), _tf2(t, 18), _tb1(t, 19), _tf3(t, 20), _tf3(t, 21), _tf2(t, 22), _ti2(t, 23),
-            _tf2(t, 24))
+    t = _at.table(addr, _TSLOT * 25)
+    return (_at.i1(t, 0), _at.f1(t, 4), _at.i2(t, 8), _at.i2(t, 12), _at.i1(t, 16), _at.b2(t, 20), _at.f3(t, 24),
+            _at.f2(t, 28), _at.f2(t, 32), _at.i1(t, 36), _at.f2(t, 40), _at.f2(t, 44), _at.f2(t, 48), _at.f3(t, 52),
+            _at.i2(t, 56), _at.f3(t, 60), _at.f2(t, 64), _at.i2(t, 68), _at.f2(t, 72), _at.b1(t, 76), _at.f3(t, 80),
+            _at.f3(t, 84), _at.f2(t, 88), _at.i2(t, 92), _at.f2(t, 96))
 
 
 @njit(cache=True, error_model="numpy")
