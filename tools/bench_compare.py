@@ -1,6 +1,6 @@
 """Compare two checkouts' speed on this machine: ``tools/bench.py`` run on each in turn, as ratios.
 
-    python tools/bench_compare.py OLD_TREE [NEW_TREE] [--rounds 3] [--skip memory cli]
+    python tools/bench_compare.py OLD_TREE [NEW_TREE] [--rounds 3] [--skip memory cli] [--own-bench]
 
 Each round runs the bench of NEW_TREE (default: this checkout) on OLD_TREE's package and on
 NEW_TREE's, one after the other, in alternating order (the machine's speed drifts: interleaving
@@ -58,14 +58,17 @@ def main(argv=None) -> int:
     ap.add_argument("new", type=Path, nargs="?", default=HERE)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--skip", nargs="*", default=["memory"])
+    ap.add_argument("--own-bench", action="store_true",
+                    help="run each tree's own tools/bench.py (for an OLD tree whose layout NEW's bench cannot import; "
+                         "the two must measure the same workloads and write the same JSON keys)")
     a = ap.parse_args(argv)
-    bench = a.new / "tools" / "bench.py"
+    benches = {t: (t if a.own_bench else a.new) / "tools" / "bench.py" for t in (a.old, a.new)}
     ratios = {k: [] for k in FIGURES}
     for r in range(a.rounds):
         if r % 2 == 0:  # the order alternates (ABBA...): a drift of the machine within a round favours neither tree
-            old, new = _bench(a.old, bench, a.skip), _bench(a.new, bench, a.skip)
+            old, new = _bench(a.old, benches[a.old], a.skip), _bench(a.new, benches[a.new], a.skip)
         else:
-            new, old = _bench(a.new, bench, a.skip), _bench(a.old, bench, a.skip)
+            new, old = _bench(a.new, benches[a.new], a.skip), _bench(a.old, benches[a.old], a.skip)
         for name, (path, kind) in FIGURES.items():
             o, n = _get(old, path), _get(new, path)
             if o and n:
