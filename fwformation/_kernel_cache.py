@@ -29,7 +29,8 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 KERNEL_FILES = tuple(os.path.join(_HERE, *f.split("/")) for f in (
     "geometry/kernels.py", "geometry/lie.py", "formation/kernels.py", "backends/jsbsim/kernels.py",
     "backends/jsbsim/direct_io.py", "backends/jsbsim/lane.py", "backends/atmosphere.py",
-    "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py", "sim/pi.py"))
+    "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py", "sim/pi.py",
+    "formation/laws.py", "formation/control.py", "formation/feasibility.py", "config/links.py", "sim/argtable.py"))
 
 
 def kernel_stamp() -> str:

@@ -32,11 +32,10 @@ def test_every_kernel_module_caches_through_the_kernel_set_locator():
         own, kernels = loc.get_source_stamp()
         assert kernels == _kernel_cache.kernel_stamp()
     root = Path(_kernel_cache.__file__).parent
-    assert {Path(p).relative_to(root).as_posix() for p in _kernel_cache.KERNEL_FILES} == {
-        "geometry/kernels.py", "geometry/lie.py", "formation/kernels.py", "backends/jsbsim/kernels.py",
-        "backends/jsbsim/direct_io.py", "backends/jsbsim/lane.py", "backends/atmosphere.py",  # the lane calls the wind sampler
-        "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py",
-        "sim/pi.py"}  # the inner loops' PI law
+    # every module that caches a compiled function is stamped: Numba's own cache key is the function's file alone,
+    # so a kernel calling into another file's kernel would otherwise keep a stale compiled copy of it
+    cached = {p.relative_to(root).as_posix() for p in root.rglob("*.py") if "cache=True" in p.read_text(encoding="utf-8")}
+    assert cached - {"_kernel_cache.py"} == {Path(p).relative_to(root).as_posix() for p in _kernel_cache.KERNEL_FILES}
 
 
 def test_the_stamp_changes_when_any_kernel_file_changes(tmp_path, monkeypatch):

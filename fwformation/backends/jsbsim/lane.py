@@ -31,14 +31,15 @@ import math
 from time import perf_counter
 
 import numpy as np
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.backends.atmosphere import wind_update
 from fwformation.backends.jsbsim.direct_io import read_nodes, write_nodes
 from fwformation.backends.jsbsim.kernels import C_EULER, C_V, assemble_state, direct_after_run, direct_autopilot_write
 from fwformation.formation.kernels import _integrate_one, _step
+from fwformation.sim.argtable import b1 as _b1, b2 as _b2, f1 as _f1, f2 as _f2, f3 as _f3, f4 as _f4, g4 as _g4  # noqa: F401
+from fwformation.sim.argtable import i1 as _i1, i2 as _i2, table  # noqa: F401  - the readers the generated entry calls
 from fwformation.sim.recorder import ROWS_SLOT
 from fwformation.sim.knowledge import _KI_ACTIVE, _KI_ATT, _KI_GNSS, inner_loop_inputs, know_after, know_before
 
@@ -291,73 +292,9 @@ _OFFS = tuple(int(x) for x in np.cumsum([0] + [1 if k == "s" else 1 + int(k[1]) 
 _TABLE_LEN = _OFFS[-1] + (1 if _FLAT[-1][1] == "s" else 1 + int(_FLAT[-1][1][1]))
 
 
-def _pointer_intrinsic(numba_type):
-    @intrinsic
-    def as_pointer(typingctx, addr):
-        sig = types.CPointer(numba_type)(types.int64)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_data_type(numba_type).as_pointer())
-
-        return sig, codegen
-
-    return as_pointer
-
-
-_f64p = _pointer_intrinsic(types.float64)
-_i64p = _pointer_intrinsic(types.int64)
-_b8p = _pointer_intrinsic(types.boolean)
-_f32p = _pointer_intrinsic(types.float32)
-
-
-@njit(cache=True)
-def _f1(t, o):
-    return carray(_f64p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True)
-def _f2(t, o):
-    return carray(_f64p(t[o]), (t[o + 1], t[o + 2]))
-
-
-@njit(cache=True)
-def _f3(t, o):
-    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3]))
-
-
-@njit(cache=True)
-def _f4(t, o):
-    return carray(_f64p(t[o]), (t[o + 1], t[o + 2], t[o + 3], t[o + 4]))
-
-
-@njit(cache=True)
-def _g4(t, o):
-    return carray(_f32p(t[o]), (t[o + 1], t[o + 2], t[o + 3], t[o + 4]))
-
-
-@njit(cache=True)
-def _i1(t, o):
-    return carray(_i64p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True)
-def _i2(t, o):
-    return carray(_i64p(t[o]), (t[o + 1], t[o + 2]))
-
-
-@njit(cache=True)
-def _b1(t, o):
-    return carray(_b8p(t[o]), (t[o + 1],))
-
-
-@njit(cache=True)
-def _b2(t, o):
-    return carray(_b8p(t[o]), (t[o + 1], t[o + 2]))
-
-
 @njit(cache=True)
 def _table(addr):
-    return carray(_i64p(addr), (_TABLE_LEN,))
+    return table(addr, _TABLE_LEN)
 
 
 _READERS = {"f1", "f2", "f3", "f4", "g4", "i1", "i2", "b1", "b2"}
