@@ -31,6 +31,7 @@ from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cac
 from fwformation.backends.jsbsim.autopilot import GRAVITY_MPS2
 from fwformation.backends.jsbsim.direct_io import read_nodes, write_nodes
 from fwformation.backends.jsbsim.energy import energy_autopilot, lift_bank  # lift_bank: one source for both loops
+from fwformation.geometry.kernels import euler_R
 from fwformation.sim.pi import pi_step
 
 __all__ = ["path_autopilot", "inner_loop", "LOOP_PATH", "LOOP_ENERGY", "path_frame_update", "pack_gains", "assemble_state", "fault_scan",
@@ -73,11 +74,8 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
         vx, vy, vz = raw[j, c_v] * FT, raw[j, c_v + 1] * FT, raw[j, c_v + 2] * FT
         V = math.sqrt(vx * vx + vy * vy + vz * vz)
         ph, th, ps = raw[j, c_euler], raw[j, c_euler + 1], raw[j, c_euler + 2]
-        cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
         # body axes in NED (columns of Rz Ry Rx)
-        bx0, bx1, bx2 = cp * ct, sp * ct, -st
-        by0, by1, by2 = -sp * cf + cp * st * sf, cp * cf + sp * st * sf, ct * sf
-        bz0, bz1, bz2 = sp * sf + cp * st * cf, -cp * sf + sp * st * cf, ct * cf
+        bx0, by0, bz0, bx1, by1, bz1, bx2, by2, bz2 = euler_R(ph, th, ps)
         x0, x1, x2 = R_path[j, 0, 0], R_path[j, 1, 0], R_path[j, 2, 0]
         y0, y1, y2 = R_path[j, 0, 1], R_path[j, 1, 1], R_path[j, 2, 1]
         z0, z1, z2 = R_path[j, 0, 2], R_path[j, 1, 2], R_path[j, 2, 2]
@@ -201,10 +199,8 @@ def assemble_state(raw, c_lat, c_lon, c_h, c_v, c_euler, c_pqr, c_vt, c_alpha, c
             xi[j, 2] = R_path[j, 0, 2] * w0 + R_path[j, 1, 2] * w1 + R_path[j, 2, 2] * w2
             xi[j, 3] = speed
         else:
-            cf, sf, ct, st, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-            g[j, 0, 0], g[j, 0, 1], g[j, 0, 2] = cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * st * cf
-            g[j, 1, 0], g[j, 1, 1], g[j, 1, 2] = sp * ct, cp * cf + sp * st * sf, -cp * sf + sp * st * cf
-            g[j, 2, 0], g[j, 2, 1], g[j, 2, 2] = -st, ct * sf, ct * cf
+            (g[j, 0, 0], g[j, 0, 1], g[j, 0, 2], g[j, 1, 0], g[j, 1, 1], g[j, 1, 2],
+             g[j, 2, 0], g[j, 2, 1], g[j, 2, 2]) = euler_R(ph, th, ps)
             xi[j, 0], xi[j, 1], xi[j, 2] = raw[j, c_pqr], raw[j, c_pqr + 1], raw[j, c_pqr + 2]
             xi[j, 3] = g[j, 0, 0] * vx + g[j, 1, 0] * vy + g[j, 2, 0] * vz
         xi[j, 4] = 0.0
