@@ -11,7 +11,10 @@ split into the slot frame's axes (along-track x, cross-track y, vertical z: the 
 ``(g_G gbar)^-1 g`` the controller itself measures), and for the worst follower: the RMS of
 airspeed minus ground speed and of their rates (how much of the air's motion the aircraft
 sees), the fraction of the second half the throttle sits at 0 or 1, the bank at its limit, alpha
-beyond the operating limit, and the RMS gust against the airframe's speed.
+beyond the operating limit, and the RMS gust against the airframe's speed; then the throttle's
+time held at full (an energy deficit) and at idle (an excess) with each one's longest spell, and
+the strongest 10 s mean up- and downdraft against the airframe's full-power climb and idle
+descent at its speed (its ``limits`` tables), with the lowest airspeed against the protection floor.
 """
 
 from __future__ import annotations
