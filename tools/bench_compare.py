@@ -26,6 +26,7 @@ FIGURES = {  # name: (path into the bench JSON, "time" | "rate")
     "kinematic N=1000, agent-steps/s": (("kinematic", -1, "agent_steps_per_s"), "rate"),
     "paper_10_table1 simulate, s": (("paper_10_table1", "numba_s"), "time"),
     "fwformation --help, s": (("cli", "help_s"), "time"),
+    "fwformation check paper_5_helix, s": (("cli", "check_s"), "time"),
     "JSBSim co-sim / bare, N=10": (("jsbsim", "rows", 2, "cosim_over_bare"), "time"),
 }
 
