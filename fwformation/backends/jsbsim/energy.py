@@ -98,6 +98,7 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 from fwformation.constants import FT_M, GRAVITY_MPS2
+from fwformation.geometry.kernels import euler_R
 
 __all__ = ["GAINS", "LIMITS", "INTEG", "DEFAULTS", "energy_step", "energy_autopilot", "EnergyAutopilot",
            "energy_gains", "energy_limits", "isa_density", "lift_bank"]
@@ -275,10 +276,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     s_q = _clip(qbar_ref / max(qbar, 1e-3), sched_lo, sched_hi)
     s_v = math.sqrt(s_q)
     # --- body axes in NED (columns of Rz Ry Rx)
-    cf, sf, ct, sth, cp, sp = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-    bx0, bx1, bx2 = cp * ct, sp * ct, -sth
-    by0, by1, by2 = -sp * cf + cp * sth * sf, cp * cf + sp * sth * sf, ct * sf
-    bz0, bz1, bz2 = sp * sf + cp * sth * cf, -cp * sf + sp * sth * cf, ct * cf
+    bx0, by0, bz0, bx1, by1, bz1, bx2, by2, bz2 = euler_R(ph, th, ps)
     x0, x1, x2 = R[j, 0, 0], R[j, 1, 0], R[j, 2, 0]
     y0, y1, y2 = R[j, 0, 1], R[j, 1, 1], R[j, 2, 1]
     z0, z1, z2 = R[j, 0, 2], R[j, 1, 2], R[j, 2, 2]
