@@ -337,10 +337,12 @@ def main(argv=None) -> int:
     overrides = json.loads(args.override) if args.override else None
     if overrides and args.write_docs:
         raise SystemExit("--override is for experiments: no --write-docs with it")
+    # each airframe's seed index: the bundled ones by their place in AIRFRAMES, any other (a tuned one) after them
+    others = sorted(set(airframes) - set(AIRFRAMES))
+    order = [(ai, af) for ai, af in enumerate(AIRFRAMES) if af in airframes]
+    order += [(len(AIRFRAMES) + others.index(af), af) for af in airframes if af not in AIRFRAMES]
     tasks = []
-    for ai, af in enumerate(AIRFRAMES):
-        if af not in airframes:
-            continue
+    for ai, af in order:
         for i in range(args.cases):
             kind = "helix" if i % 2 == 0 else "sturn"
             data = random_scenario([args.seed, ai, i], af, kind, args.duration)
@@ -350,18 +352,6 @@ def main(argv=None) -> int:
                         continue  # the kinematic model flies no weather: once is enough
                     tasks.append({"data": data, "airframe": af, "weather": w, "inner_loop": loop, "field": args.field,
                                   "case": i, "kind": kind, "label": f"{af}-{i}"})
-    for af in airframes:
-        if af not in AIRFRAMES:  # any other airframe (a tuned one): its own index after the three
-            ai = len(AIRFRAMES) + sorted(set(airframes) - set(AIRFRAMES)).index(af)
-            for i in range(args.cases):
-                kind = "helix" if i % 2 == 0 else "sturn"
-                data = random_scenario([args.seed, ai, i], af, kind, args.duration)
-                for w in weather:
-                    for loop in loops:
-                        if loop == "kinematic" and w != weather[0]:
-                            continue
-                        tasks.append({"data": data, "airframe": af, "weather": w, "inner_loop": loop,
-                                      "field": args.field, "case": i, "kind": kind, "label": f"{af}-{i}"})
     if args.named:
         tasks += _named_tasks(loops, args.field, args.duration)
     swap = dict(item.split("=", 1) for item in args.data)

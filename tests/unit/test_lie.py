@@ -297,28 +297,29 @@ def test_adjoint_of_exp_is_exp_of_ad(n, theta, v):
 
 
 # ---------------------------------------------------------------- Jacobians
-def _num_right_jacobian(f_exp, f_log, f_inv, xi, h=1e-6):
-    """Column k: d/dd log(exp(xi)^-1 exp(xi + d e_k)) by central differences."""
+def _num_jacobian(f_exp, f_log, f_inv, xi, side, h=1e-6):
+    """Column k by central differences: d/dd log(exp(xi)^-1 exp(xi + d e_k)) (``side`` "right") or
+    d/dd log(exp(xi + d e_k) exp(xi)^-1) ("left")."""
     g0i = f_inv(f_exp(xi))
     n = xi.shape[0]
     J = np.zeros((n, n))
     for k in range(n):
         d = np.zeros(n)
         d[k] = h
-        J[:, k] = (f_log(g0i @ f_exp(xi + d)) - f_log(g0i @ f_exp(xi - d))) / (2 * h)
+        gp, gm = f_exp(xi + d), f_exp(xi - d)
+        if side == "right":
+            J[:, k] = (f_log(g0i @ gp) - f_log(g0i @ gm)) / (2 * h)
+        else:
+            J[:, k] = (f_log(gp @ g0i) - f_log(gm @ g0i)) / (2 * h)
     return J
 
 
-def _num_left_jacobian(f_exp, f_log, f_inv, xi, h=1e-6):
-    """Column k: d/dd log(exp(xi + d e_k) exp(xi)^-1) by central differences."""
-    g0i = f_inv(f_exp(xi))
-    n = xi.shape[0]
-    J = np.zeros((n, n))
-    for k in range(n):
-        d = np.zeros(n)
-        d[k] = h
-        J[:, k] = (f_log(f_exp(xi + d) @ g0i) - f_log(f_exp(xi - d) @ g0i)) / (2 * h)
-    return J
+def _num_right_jacobian(f_exp, f_log, f_inv, xi):
+    return _num_jacobian(f_exp, f_log, f_inv, xi, "right")
+
+
+def _num_left_jacobian(f_exp, f_log, f_inv, xi):
+    return _num_jacobian(f_exp, f_log, f_inv, xi, "left")
 
 
 _se3 = (lambda x: expm(twist_matrix(x)), lie.se3_log, np.linalg.inv)
