@@ -100,7 +100,8 @@ SCHEMA: dict = {
         **{k: _gain(None) for k in ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki",
                                      "q_kd", "acc_ki", "acc_i_max", "alpha_kp", "v_bw", "vdot_max", "te_ff", "te_kp",
                                      "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k", "sched_lo",
-                                     "sched_hi", "v_ff", "wind_ff")},
+                                     "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict",
+                                     "w_edge")},
     },
     "autopilot": {
         "bank_kp": _gain(3.0, "1/s, bank angle -> roll rate"),

@@ -100,3 +100,19 @@ def test_a_bad_airframe_file_through_the_cli_exits_2(tmp_path, capsys, monkeypat
     assert code == 2, err
     line = [ln for ln in err.splitlines() if ln.startswith("error:")]
     assert len(line) == 1 and "limits.max_bank_rad" in line[0] and "(line " in line[0], err
+
+
+def test_every_energy_gain_can_be_set_in_an_airframe_file_and_reaches_the_loop():
+    # the schema (config/, below backends/) lists the energy section's keys by hand: every gain of the loop must be
+    # among them, or a file could not set it (an unknown key, exit 2) while the loop has it
+    from fwformation.backends.jsbsim.energy import DEFAULTS, GAINS, energy_gains
+
+    assert set(GAINS) <= set(SCHEMA["energy"])
+    import yaml
+
+    shipped = yaml.safe_load((REPO / "aircraft" / "aerosonde" / "aerosonde.yaml").read_text(encoding="utf-8"))
+    for name in ("w_edge", "w_conflict", "air_ff", "elev_ff"):
+        value = DEFAULTS[name] + 0.25
+        edited = dict(shipped, energy=dict(shipped.get("energy") or {}, **{name: value}))
+        data = parse_airframe_text(yaml.safe_dump(edited), "x.yaml")
+        assert energy_gains(data)[name] == value
