@@ -102,6 +102,9 @@ SCHEMA: dict = {
                                      "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k", "sched_lo",
                                      "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict",
                                      "w_edge")},
+        "power_reserve": Key("number", None, 0.0, 0.9, "the fraction of the excess power (trim to full throttle, "
+                             "and trim to idle) the DAG's root keeps for its followers; an agent keeps it times its "
+                             "height in the DAG over the DAG's height (a leaf none)"),
     },
     "autopilot": {
         "bank_kp": _gain(3.0, "1/s, bank angle -> roll rate"),

@@ -54,6 +54,7 @@ from fwformation.backends.atmosphere import wind_update as _atm_update
 from fwformation.backends.jsbsim import layout as _layout
 from fwformation.backends.jsbsim.airframe import FT, AirframeError, find_airframe, load_fdm, trim_level
 from fwformation.backends.jsbsim.autopilot import PATH_FRAME_LOOPS, Measurement, make_autopilot
+from fwformation.backends.jsbsim.energy import reserve_shares
 from fwformation.formation.ideal import ideal_formation
 from fwformation.geometry.frames import R_to_euler, ecef_to_ned_rotation, euler_to_R, geodetic_to_ecef, ned_to_geodetic
 from fwformation.geometry.lie import cross3, se3_exp, se3_from_rp
@@ -287,6 +288,8 @@ class JSBSimBackend:
             self.autopilot = make_autopilot(self.kind, gains, limits, trims, self.h, [af.data for af in self.airframes])
         except KeyError as exc:  # a gain the energy loop needs and the airframe does not give
             raise SimulationFault(f"{self.airframes[0].name}: {exc.args[0]}") from None
+        if self.kind == "energy":  # each aircraft's share of the power reserve: its place in the DAG
+            self.autopilot.set_reserve_share(reserve_shares(scn.dag.parents)[self.flown])
         self.alpha_stall = np.array([af.limits["alpha_stall_rad"] for af in self.airframes])
         self.overspeed = np.array([af.limits["overspeed_mps"] for af in self.airframes])
         self.raw = np.zeros((m, len(_READ)))

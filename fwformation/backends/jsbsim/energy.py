@@ -101,7 +101,7 @@ from fwformation.constants import FT_M, GRAVITY_MPS2
 from fwformation.geometry.kernels import euler_R
 
 __all__ = ["GAINS", "LIMITS", "INTEG", "DEFAULTS", "energy_step", "energy_autopilot", "EnergyAutopilot",
-           "energy_gains", "energy_limits", "isa_density", "lift_bank"]
+           "energy_gains", "energy_limits", "isa_density", "lift_bank", "reserve_shares"]
 
 FT = FT_M
 
@@ -109,7 +109,8 @@ FT = FT_M
 GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
-         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge")
+         "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge",
+         "power_reserve")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
@@ -127,7 +128,8 @@ N_INTEG = len(INTEG)
 #: gains an airframe's ``energy:`` section may leave out (the rest it must give)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
-            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0}
+            "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
+            "power_reserve": 0.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -267,6 +269,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
         g[j, 13], g[j, 14], g[j, 15], g[j, 16], g[j, 17], g[j, 18], g[j, 19], g[j, 20], g[j, 21], g[j, 22])
     qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff, w_conflict, w_edge = (
         g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29], g[j, 30], g[j, 31])
+    reserve = g[j, 32]  # this aircraft's share of the power reserve (EnergyAutopilot.set_reserve_share)
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -334,16 +337,23 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # the level trim throttle at this airspeed (the airframe's trims; offset to this aircraft's own trim at the start)
     thr_trim = _table(lm, j, 6 + 4 * N_TABLE, va) + lm[j, 6 + 6 * N_TABLE]
     thr_free = thr_trim + te_ff * (e_ff + wind_ff * st[j, 13] / g0) + te_kp * e_err + te_ki * st[j, 2]
-    thr = _clip(thr_free, 0.0, 1.0)
-    thr_sat = (thr_free > 1.0 and e_err > 0) or (thr_free < 0.0 and e_err < 0)
+    # the power reserve: an aircraft its followers fly on keeps the fraction ``reserve`` of its excess power (trim
+    # to full throttle) and of its deficit (trim to idle) for them; below the protection floor it has it all
+    under = va < va_floor
+    if under:
+        reserve = 0.0
+    tt = _clip(thr_trim, 0.0, 1.0)
+    thr_hi = 1.0 - reserve * (1.0 - tt)
+    thr_lo = reserve * tt
+    thr = _clip(thr_free, thr_lo, thr_hi)
+    thr_sat = (thr_free > thr_hi and e_err > 0) or (thr_free < thr_lo and e_err < 0)
     if not thr_sat:
         st[j, 2] += e_err * dt
     # --- pitch on the energy distribution; airspeed priority on a conflict: below the floor, or while the
     # throttle stays saturated the way the energy error asks (a gust's moment of saturation is no conflict)
     # signed: +1 held at full throttle (an energy deficit), -1 held at idle (an excess)
-    sat_dir = (1.0 if thr_free > 1.0 else -1.0) if thr_sat else 0.0
+    sat_dir = (1.0 if thr_free > thr_hi else -1.0) if thr_sat else 0.0
     st[j, 11] += (dt / (_SATURATED_TAU_S + dt)) * (sat_dir - st[j, 11])
-    under = va < va_floor
     # in a deficit (throttle held at full) the speed weight rises from w_conflict towards 2 with the fraction of the
     # speed margin spent, of the way from the demanded airspeed down to the floor (``w_edge``); in an excess (held
     # at idle) it stays w_conflict: a faster airframe sinks faster at idle, the excess limits itself
@@ -521,6 +531,39 @@ def energy_limits(limits: dict, af_data: dict | None = None) -> dict:
     return out
 
 
+def reserve_shares(parents) -> np.ndarray:
+    """Each agent's share of its airframe's ``power_reserve``: its height in the DAG over the DAG's height.
+
+    The height of an agent is the longest chain of followers below it (0 for an agent nobody follows,
+    a leaf); the DAG's height is the largest. The root (or the agent with the longest chain below it)
+    keeps the whole ``power_reserve``, a leaf none: the reserve is for the followers, and every level of
+    them needs a margin above what its parents use.
+
+    Parameters
+    ----------
+    parents : sequence of sequences of int
+        The parents of each agent (``Dag.parents``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        ``height / max(height)`` in [0, 1]; zeros for a DAG without followers.
+    """
+    n = len(parents)
+    children = [[] for _ in range(n)]
+    for k, ps in enumerate(parents):
+        for p in ps:
+            children[int(p)].append(k)
+    height = np.zeros(n, dtype=int)
+    for _ in range(n):  # relax: at most n passes over a DAG of n agents
+        new = np.array([1 + max((height[c] for c in ch), default=-1) for ch in children], dtype=int)
+        if np.array_equal(new, height):
+            break
+        height = new
+    top = int(height.max()) if n else 0
+    return height / top if top > 0 else np.zeros(n)
+
+
 class EnergyAutopilot:
     """The energy loop batched over M aircraft for numpy callers: a thin wrapper of :func:`energy_step`.
 
@@ -556,6 +599,11 @@ class EnergyAutopilot:
                 continue
             vs, ts = self.lims[j, kv:kv + N_TABLE], self.lims[j, kt:kt + N_TABLE]
             self.lims[j, ko] = self.trims[j, 3] - float(np.interp(float(va0[j]), vs, ts))
+        # the power reserve: the airframe's value, in effect as each aircraft's share of it (set_reserve_share;
+        # none until then: a lone aircraft has no followers)
+        self._kr = GAINS.index("power_reserve")
+        self.power_reserve = self.gains[:, self._kr].copy()
+        self.gains[:, self._kr] = 0.0
         # the elevator schedule is 0 at this aircraft's own trim airspeed (its trim is the start's)
         pv, pt, po = (LIMITS.index(n) for n in ("pt_v0", "pt_t0", "pt_offset"))
         for j in range(self.m):
@@ -564,6 +612,16 @@ class EnergyAutopilot:
                 self.lims[j, po] = 0.0
             else:
                 self.lims[j, po] = -float(np.interp(float(va0[j]), self.lims[j, pv:pv + N_TABLE], self.lims[j, pt:pt + N_TABLE]))
+
+    def set_reserve_share(self, share) -> None:
+        """Put each aircraft's power reserve in effect: ``power_reserve`` times its ``share`` (shape (M,), in [0, 1]).
+
+        The share is the aircraft's place in the formation (:func:`reserve_shares`: 1 for the root, 0
+        for a leaf); the throttle then stays within ``[r t, 1 - r (1 - t)]``, ``r`` the reserve and ``t`` the
+        level trim throttle at the present airspeed, except below the airspeed protection's floor.
+        """
+        share = np.asarray(share, dtype=float).reshape(self.m)
+        self.gains[:, self._kr] = self.power_reserve * np.clip(share, 0.0, 1.0)
 
     def update(self, meas, R_path, omega_cmd, v_cmd):
         """One step for every aircraft (see :meth:`fwformation.backends.jsbsim.autopilot.PathAutopilot.update`).
