@@ -105,6 +105,9 @@ SCHEMA: dict = {
         "power_reserve": Key("number", None, 0.0, 0.9, "the fraction of the excess power (trim to full throttle, "
                              "and trim to idle) the DAG's root keeps for its followers; an agent keeps it times its "
                              "height in the DAG over the DAG's height (a leaf none)"),
+        "parent_priority": Key("number", None, 0.0, 1.0, "how far the DAG's root moves its speed weight from "
+                               "w_conflict to 2 (airspeed priority) while its throttle is saturated; an agent by its "
+                               "height in the DAG over the DAG's height (a leaf not at all)"),
     },
     "autopilot": {
         "bank_kp": _gain(3.0, "1/s, bank angle -> roll rate"),

@@ -150,3 +150,47 @@ def test_table1_6dof_every_follower_within_0_3_m_over_the_second_half(capsys, tm
     six = {k: v["pos_err_rms_2nd_half_m"] for k, v in s["backends"]["jsbsim"]["followers"].items()}
     assert len(six) == 9 and max(six.values()) < 0.3, six
     assert set(s["comparison"]["followers"]) == set(six)
+
+
+def test_the_roots_power_reserve_is_in_effect_in_6dof(monkeypatch):
+    """A chain L -> F on the JSBSim Aerosonde with ``energy.power_reserve 0.4``, both asked for 10 m/s more:
+    the root (share 1) holds its throttle at ``1 - 0.4 (1 - t(V_a))`` (``t`` the level trim throttle at its
+    present airspeed, the airframe's trims through its own start), the leaf (share 0) at full power."""
+    from fwformation.backends.jsbsim import backend as B
+    from fwformation.backends.jsbsim.backend import JSBSimBackend
+    from fwformation.backends.jsbsim.energy import LIMITS, N_TABLE, _table
+    from fwformation.config.scenario import parse_scenario
+    from fwformation.constants import FT_M
+    from fwformation.formation.ideal import initial_configurations
+
+    def patched(name):
+        af = find_airframe(name)
+        af.data["energy"] = dict(af.data.get("energy") or {}, power_reserve=0.4)
+        return af
+
+    monkeypatch.setattr(B, "find_airframe", patched)
+    d = {"name": "chain", "duration": 10.0, "dt": 0.01,
+         "reference": {"v": 22.0, "omega": [0, 0, 0], "initial": {"position": [0, 0, -300]}},
+         "backend": {"fdm_hz": 100, "aircraft": "aerosonde", "inner_loop": "energy"},
+         "agents": [{"id": "L", "parents": []}, {"id": "F", "parents": ["L"], "offset": [-20, 20, 0]}]}
+    scn = parse_scenario(d, "chain")
+    be = JSBSimBackend()
+    be.start(scn, initial_configurations(scn))
+    assert be.autopilot.lims[:, LIMITS.index("dag_share")].tolist() == [1.0, 0.0]  # the root, a leaf
+    cmd = np.zeros((2, 6))
+    cmd[:, 3] = 32.0
+    thr, lim = [], []
+    kt, ko = 6 + 4 * N_TABLE, LIMITS.index("thr_offset")
+    for k in range(200):
+        be.step(cmd)
+        if k >= 100:  # after 1 s: held at the stops
+            va = be.raw[0, 12] * FT_M
+            t = min(max(_table(be.autopilot.lims, 0, kt, va) + be.autopilot.lims[0, ko], 0.0), 1.0)
+            thr.append(be.surf[:, 3].copy())
+            lim.append(1.0 - 0.4 * (1.0 - t))
+    thr, lim = np.array(thr), np.array(lim)
+    assert np.all(lim < 0.8)
+    # the root's throttle is what the rule gives at the airspeed read before the inner loop's last step (to 1e-3:
+    # the airspeed changes by a few mm/s within a control step); the leaf has all of its power
+    assert thr[:, 0] == pytest.approx(lim, abs=2e-3)
+    assert np.all(thr[:, 1] == 1.0)

@@ -411,3 +411,61 @@ def test_in_an_excess_the_speed_weight_stays_the_conflict_weight():
             o = _step(st, g=g, v_cmd=24.0 - 4.0)
         assert o[3] == 0.0 and o[7] == 1.0
         assert o[5] - 1.0 == pytest.approx(24.0 * gg["dist_k"] * 1.0 * -vdot_dem / G ** 2, rel=0.02)
+
+
+# ----------------------------------------------------------------- the power reserve for the parents
+@pytest.mark.parametrize("reserve", [0.0, 0.2, 0.5])
+@pytest.mark.parametrize("dv", [10.0, -4.0])
+def test_the_power_reserve_keeps_the_throttle_within_its_share_of_the_excess_power(reserve, dv):
+    """An aircraft keeping the reserve ``r``: a demand far above (below) holds the throttle at
+    ``1 - r (1 - t)`` (at ``r t``), ``t`` the level trim throttle (0.2 here), not at 1 (0); the energy
+    integrator does not wind up against the reduced stop (anti-windup at the new limit)."""
+    t = TRIMS[3]
+    st = np.zeros(N_INTEG)
+    g = _gains(power_reserve=reserve, acc_ki=0.0)
+    for _ in range(400):  # 4 s: held at the stop
+        o = _step(st, g=g, lm=_lims(dag_share=1.0), v_cmd=24.0 + dv)
+    expected = 1.0 - reserve * (1.0 - t) if dv > 0 else reserve * t
+    assert o[3] == pytest.approx(expected, abs=1e-12)
+    assert st[SI["i_E"]] == 0.0  # the error asked beyond the stop from the first step: nothing integrated
+    assert st[SI["thr_saturated"]] * np.sign(dv) > 0.9  # held at the reduced stop counts as saturated (the conflict)
+    # the same demand within the range: the reserve does not touch the throttle
+    st0, st1 = np.zeros(N_INTEG), np.zeros(N_INTEG)
+    for _ in range(50):
+        o0 = _step(st0, g=_gains(power_reserve=0.0), v_cmd=24.0 + 0.02 * np.sign(dv))
+        o1 = _step(st1, g=_gains(power_reserve=reserve), lm=_lims(dag_share=1.0), v_cmd=24.0 + 0.02 * np.sign(dv))
+    thr_in = o1[3]
+    assert thr_in == o0[3] and reserve * t < thr_in < 1.0 - reserve * (1.0 - t)
+
+
+def test_below_the_airspeed_floor_the_reserve_is_given_up():
+    """Airspeed protection first: below the floor (Aerosonde 17 m/s) the throttle may reach full power."""
+    lim = energy_limits(AF.limits, AF.data)
+    va = lim["va_floor"] - 0.5
+    st = np.zeros(N_INTEG)
+    for _ in range(100):
+        o = _step(st, g=_gains(power_reserve=0.5), lm=_lims(dag_share=1.0), V=va, va=va, v_cmd=va + 5.0)
+    assert o[3] == 1.0
+
+
+def test_reserve_shares_are_the_heights_in_the_dag_over_its_height():
+    """The root keeps the whole reserve, a leaf none, an agent between them its height (longest chain of
+    followers below it) over the root's: checked on a DAG drawn by hand and on random DAGs against a
+    brute-force longest path."""
+    from fwformation.backends.jsbsim.energy import reserve_shares
+
+    # 0 -> 1, 2; 1, 2 -> 3; 3 -> 4; 1 -> 5: heights 3, 2, 2, 1, 0, 0
+    assert np.allclose(reserve_shares([(), (0,), (0,), (1, 2), (3,), (1,)]), np.array([3, 2, 2, 1, 0, 0]) / 3)
+    assert np.array_equal(reserve_shares([()]), np.zeros(1))  # a lone aircraft has no followers
+
+    def longest_below(parents, i):
+        kids = [k for k, ps in enumerate(parents) if i in ps]
+        return 0 if not kids else 1 + max(longest_below(parents, k) for k in kids)
+
+    rng = np.random.default_rng(14)
+    for _ in range(30):
+        n = int(rng.integers(2, 9))
+        parents = [()] + [tuple(sorted(set(rng.integers(0, k, size=int(rng.integers(1, 3))).tolist())))
+                          for k in range(1, n)]
+        h = np.array([longest_below(parents, i) for i in range(n)], dtype=float)
+        assert np.allclose(reserve_shares(parents), h / h.max())

@@ -110,14 +110,14 @@ GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
          "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge",
-         "power_reserve")
+         "power_reserve", "parent_priority")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
           "climb_v0", "climb_v1", "climb_v2", "climb_v3", "climb_r0", "climb_r1", "climb_r2", "climb_r3",
           "descent_v0", "descent_v1", "descent_v2", "descent_v3", "descent_r0", "descent_r1", "descent_r2", "descent_r3",
           "thr_v0", "thr_v1", "thr_v2", "thr_v3", "thr_t0", "thr_t1", "thr_t2", "thr_t3", "thr_offset",
-          "pt_v0", "pt_v1", "pt_v2", "pt_v3", "pt_t0", "pt_t1", "pt_t2", "pt_t3", "pt_offset")
+          "pt_v0", "pt_v1", "pt_v2", "pt_v3", "pt_t0", "pt_t1", "pt_t2", "pt_t3", "pt_offset", "dag_share")
 #: points of the climb and descent tables a ``lims`` row carries (airspeeds, then rates)
 N_TABLE = 4
 #: the integrator and filter states, in the order of an ``integ`` row
@@ -129,7 +129,7 @@ N_INTEG = len(INTEG)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
             "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
-            "power_reserve": 0.0}
+            "power_reserve": 0.0, "parent_priority": 0.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -269,7 +269,10 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
         g[j, 13], g[j, 14], g[j, 15], g[j, 16], g[j, 17], g[j, 18], g[j, 19], g[j, 20], g[j, 21], g[j, 22])
     qbar_ref, sched_lo, sched_hi, v_ff, wind_ff, air_ff, elev_ff, w_conflict, w_edge = (
         g[j, 23], g[j, 24], g[j, 25], g[j, 26], g[j, 27], g[j, 28], g[j, 29], g[j, 30], g[j, 31])
-    reserve = g[j, 32]  # this aircraft's share of the power reserve (EnergyAutopilot.set_reserve_share)
+    # this aircraft's place in the formation: its height in the DAG over the DAG's (1 the root, 0 a leaf;
+    # EnergyAutopilot.set_reserve_share), and what the airframe gives a parent for its followers
+    share = lm[j, 8 + 8 * N_TABLE]
+    reserve, parent_priority = g[j, 32] * share, g[j, 33] * share
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -357,10 +360,10 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # in a deficit (throttle held at full) the speed weight rises from w_conflict towards 2 with the fraction of the
     # speed margin spent, of the way from the demanded airspeed down to the floor (``w_edge``); in an excess (held
     # at idle) it stays w_conflict: a faster airframe sinks faster at idle, the excess limits itself
-    w_c = w_conflict
+    w_c = w_conflict + (2.0 - w_conflict) * parent_priority
     if st[j, 11] > 0.0:
         spent = _clip((va_dem - va) / max(va_dem - va_floor, 0.5), 0.0, 1.0)
-        w_c = w_conflict + (2.0 - w_conflict) * min(w_edge * spent, 1.0)
+        w_c = w_c + (2.0 - w_c) * min(w_edge * spent, 1.0)
     w_s = 2.0 if under else w_speed + (w_c - w_speed) * _clip((abs(st[j, 11]) - 0.3) / 0.4, 0.0, 1.0)
     gdot = gdot - dist_k * w_s * (vdot_dem - vdot) / g0
     if under:
@@ -528,6 +531,7 @@ def energy_limits(limits: dict, af_data: dict | None = None) -> dict:
     for k in range(N_TABLE):
         out[f"pt_v{k}"], out[f"pt_t{k}"] = float(vs[k]), float(ts[k])
     out["pt_offset"] = 0.0  # set per aircraft from its own trim airspeed (EnergyAutopilot)
+    out["dag_share"] = 0.0  # set per aircraft from its place in the DAG (EnergyAutopilot.set_reserve_share)
     return out
 
 
@@ -601,9 +605,6 @@ class EnergyAutopilot:
             self.lims[j, ko] = self.trims[j, 3] - float(np.interp(float(va0[j]), vs, ts))
         # the power reserve: the airframe's value, in effect as each aircraft's share of it (set_reserve_share;
         # none until then: a lone aircraft has no followers)
-        self._kr = GAINS.index("power_reserve")
-        self.power_reserve = self.gains[:, self._kr].copy()
-        self.gains[:, self._kr] = 0.0
         # the elevator schedule is 0 at this aircraft's own trim airspeed (its trim is the start's)
         pv, pt, po = (LIMITS.index(n) for n in ("pt_v0", "pt_t0", "pt_offset"))
         for j in range(self.m):
@@ -621,7 +622,7 @@ class EnergyAutopilot:
         level trim throttle at the present airspeed, except below the airspeed protection's floor.
         """
         share = np.asarray(share, dtype=float).reshape(self.m)
-        self.gains[:, self._kr] = self.power_reserve * np.clip(share, 0.0, 1.0)
+        self.lims[:, LIMITS.index("dag_share")] = np.clip(share, 0.0, 1.0)
 
     def update(self, meas, R_path, omega_cmd, v_cmd):
         """One step for every aircraft (see :meth:`fwformation.backends.jsbsim.autopilot.PathAutopilot.update`).
