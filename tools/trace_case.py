@@ -140,6 +140,16 @@ def main(argv=None) -> int:
     print(f"  vertical wind (down +) 10 s mean: max {w_lp.max():.2f}, min {w_lp.min():.2f} m/s; the airframe's "
           f"full-power climb {climb:.2f} m/s and idle descent {desc:.2f} m/s at {vm:.1f} m/s; airspeed min "
           f"{float(np.min(ex['airspeed_mps'][:, worst])):.1f} m/s (floor {el['va_floor']:.1f})")
+    # the root: what its followers have to follow (its speed swing and its climb), and how it uses its throttle
+    # (the stops it holds: 0 and 1, or its power reserve's; energy.power_reserve / parent_priority)
+    r0 = scn.dag.root
+    if r0 in getattr(rec, "flown", range(len(scn.agents))) and "cmd_throttle" in ex:
+        tr = ex["cmd_throttle"][:, r0][half]
+        vr, vz = v[h, r0], -np.diff(rec.g[:, r0, 2, 3])[h] / np.diff(t)[h]
+        print(f"root {scn.agents[r0].id}: ground speed {vr.min():.1f}..{vr.max():.1f} m/s (reference "
+              f"{data['reference']['v']} m/s), climb rate about its mean rms {np.std(vz):.2f} m/s; throttle "
+              f"{tr.min():.2f}..{tr.max():.2f}, within 0.005 of its lowest / highest {np.mean(tr <= tr.min() + 0.005):.2f} / "
+              f"{np.mean(tr >= tr.max() - 0.005):.2f} of the 2nd half")
     if args.npz:
         np.savez(args.npz, t=t, e=e, v=v, cmd=rec.cmd, **{k: np.asarray(x) for k, x in ex.items()})
     return 0

@@ -108,6 +108,9 @@ SCHEMA: dict = {
         "parent_priority": Key("number", None, 0.0, 1.0, "how far the DAG's root moves its speed weight from "
                                "w_conflict to 2 (airspeed priority) while its throttle is saturated; an agent by its "
                                "height in the DAG over the DAG's height (a leaf not at all)"),
+        "climb_reserve": Key("number", None, 0.0, 0.9, "the fraction of the full-power climb and idle descent the "
+                             "DAG's root keeps out of its path-angle limits for its followers; an agent by its height "
+                             "in the DAG over the DAG's height (a leaf none)"),
     },
     "autopilot": {
         "bank_kp": _gain(3.0, "1/s, bank angle -> roll rate"),

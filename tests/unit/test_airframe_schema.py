@@ -67,6 +67,9 @@ def test_defaults_come_from_the_schema():
     (("  rudder:", "  ruder:"), "surfaces.ruder", "unknown surface"),
     (("throttle: {command_property: fcs/throttle-cmd-norm}", "throttle: {command_property: 3}"), "throttle.command_property", "non-empty string"),
     (("surfaces:", "colour: red\nsurfaces:"), "colour", "unknown key"),
+    (("surfaces:", "energy: {power_reserve: 1.0}\nsurfaces:"), "energy.power_reserve", "in [0, "),
+    (("surfaces:", "energy: {parent_priority: -0.5}\nsurfaces:"), "energy.parent_priority", "in [0, "),
+    (("surfaces:", "energy: {climb_reserve: lots}\nsurfaces:"), "energy.climb_reserve", "must be a number"),
 ])
 def test_bad_input_is_one_line_with_the_key_path_and_line(edit, path, says):
     text = MINIMAL.replace(*edit)
@@ -111,7 +114,7 @@ def test_every_energy_gain_can_be_set_in_an_airframe_file_and_reaches_the_loop()
     import yaml
 
     shipped = yaml.safe_load((REPO / "aircraft" / "aerosonde" / "aerosonde.yaml").read_text(encoding="utf-8"))
-    for name in ("w_edge", "w_conflict", "air_ff", "elev_ff"):
+    for name in ("w_edge", "w_conflict", "air_ff", "elev_ff", "power_reserve", "parent_priority", "climb_reserve"):
         value = DEFAULTS[name] + 0.25
         edited = dict(shipped, energy=dict(shipped.get("energy") or {}, **{name: value}))
         data = parse_airframe_text(yaml.safe_dump(edited), "x.yaml")

@@ -469,3 +469,43 @@ def test_reserve_shares_are_the_heights_in_the_dag_over_its_height():
                           for k in range(1, n)]
         h = np.array([longest_below(parents, i) for i in range(n)], dtype=float)
         assert np.allclose(reserve_shares(parents), h / h.max())
+
+
+@pytest.mark.parametrize("share", [0.5, 1.0])
+def test_a_parents_speed_weight_in_a_saturation_moves_to_the_airspeed_priority_by_its_share(share):
+    """``parent_priority p``: held at full throttle, an aircraft of DAG share ``s`` weighs the speed with
+    ``w_conflict + (2 - w_conflict) p s`` (``w_edge 0``): the load-factor command at level flight is
+    ``1 - V dist_k w_s vdot_max / g^2``; a leaf (``s = 0``) keeps ``w_conflict``."""
+    gg = energy_gains(AF.data)
+    for p, s in ((0.5, share), (1.0, share), (1.0, 0.0)):
+        st = np.zeros(N_INTEG)
+        g = _gains(w_conflict=1.0, w_edge=0.0, parent_priority=p, acc_ki=0.0)
+        for _ in range(400):
+            o = _step(st, g=g, lm=_lims(dag_share=s), v_cmd=24.0 + 10.0)
+        assert o[3] == 1.0
+        w_s = 1.0 + (2.0 - 1.0) * p * s
+        assert 1.0 - o[5] == pytest.approx(24.0 * gg["dist_k"] * w_s * gg["vdot_max"] / G ** 2, rel=0.02)
+
+
+@pytest.mark.parametrize("reserve", [0.25, 0.5])
+def test_the_climb_reserve_narrows_a_parents_path_angle_limit(reserve):
+    """``climb_reserve c``: a root climbing at 75 % of the full-power climb (within its limit, beyond
+    ``(1 - c)`` of it) is pulled back at ``climb_k ((1 - c) climb(V) / V - sin gamma) / cos gamma``: the
+    load-factor command is ``cos gamma + V gamma_dot / g`` (wings level, no speed error); a leaf is not."""
+    vs, rs = _rate_table("climb")
+    climb = float(np.interp(24.0, vs, rs))
+    gam = math.asin(0.75 * climb / 24.0)
+    c, s = math.cos(gam), math.sin(gam)
+    R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    gg = energy_gains(AF.data)
+
+    def n_cmd(share):
+        out = np.zeros(8)
+        energy_step(_gains(climb_reserve=reserve)[None], _lims(dag_share=share)[None], TRIMS[None],
+                    np.zeros((1, N_INTEG)), 0, 24.0 * c, 0.0, -24.0 * s, 24.0, 0.0, 0.0, gam + 0.05, 0.0, 0.0, 0.0,
+                    0.0, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0, R[None], 0.0, 0.0, 24.0, 0.01, out)
+        return out[5]
+
+    gdot = gg["climb_k"] * ((1.0 - reserve) * climb / 24.0 - s) / c
+    assert n_cmd(1.0) == pytest.approx(c + 24.0 * gdot / G, abs=1e-9)
+    assert n_cmd(0.0) == pytest.approx(c, abs=1e-9)  # within its own limit: the path holds

@@ -110,7 +110,7 @@ GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
          "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge",
-         "power_reserve", "parent_priority")
+         "power_reserve", "parent_priority", "climb_reserve")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
@@ -129,7 +129,7 @@ N_INTEG = len(INTEG)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
             "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
-            "power_reserve": 0.0, "parent_priority": 0.0}
+            "power_reserve": 0.0, "parent_priority": 0.0, "climb_reserve": 0.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -272,7 +272,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # this aircraft's place in the formation: its height in the DAG over the DAG's (1 the root, 0 a leaf;
     # EnergyAutopilot.set_reserve_share), and what the airframe gives a parent for its followers
     share = lm[j, 8 + 8 * N_TABLE]
-    reserve, parent_priority = g[j, 32] * share, g[j, 33] * share
+    reserve, parent_priority, climb_reserve = g[j, 32] * share, g[j, 33] * share, g[j, 34] * share
     max_bank, max_n, alpha_max, alpha_min, va_floor, va_ceiling = (
         lm[j, 0], lm[j, 1], lm[j, 2], lm[j, 3], lm[j, 4], lm[j, 5])
     V = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -312,8 +312,8 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     # --- path-angle limits: the climb and descent the airframe can hold at this speed (approached at
     # climb_k; the angle's error taken as the error of its sine over its cosine, first order)
     cg = max(cos_g, 0.1)
-    climb_max = _table(lm, j, 6, va)
-    descent_max = _table(lm, j, 6 + 2 * N_TABLE, va)
+    climb_max = _table(lm, j, 6, va) * (1.0 - climb_reserve)
+    descent_max = _table(lm, j, 6 + 2 * N_TABLE, va) * (1.0 - climb_reserve)
     g_hi = climb_k * (min(climb_max / Vd, 1.0) - sin_g) / cg
     g_lo = climb_k * (-min(descent_max / Vd, 1.0) - sin_g) / cg
     gdot = _clip(gdot_dem, g_lo, g_hi)
