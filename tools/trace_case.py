@@ -14,7 +14,9 @@ sees), the fraction of the second half the throttle sits at 0 or 1, the bank at 
 beyond the operating limit, and the RMS gust against the airframe's speed; then the throttle's
 time held at full (an energy deficit) and at idle (an excess) with each one's longest spell, and
 the strongest 10 s mean up- and downdraft against the airframe's full-power climb and idle
-descent at its speed (its ``limits`` tables), with the lowest airspeed against the protection floor.
+descent at its speed (its ``limits`` tables), with the lowest airspeed against the protection floor;
+and for the root (what its followers have to follow): its ground-speed range against the reference's,
+the RMS of its climb rate about its mean, and its throttle's range and time at 0 and 1.
 """
 
 from __future__ import annotations
@@ -148,8 +150,7 @@ def main(argv=None) -> int:
         vr, vz = v[h, r0], -np.diff(rec.g[:, r0, 2, 3])[h] / np.diff(t)[h]
         print(f"root {scn.agents[r0].id}: ground speed {vr.min():.1f}..{vr.max():.1f} m/s (reference "
               f"{data['reference']['v']} m/s), climb rate about its mean rms {np.std(vz):.2f} m/s; throttle "
-              f"{tr.min():.2f}..{tr.max():.2f}, within 0.005 of its lowest / highest {np.mean(tr <= tr.min() + 0.005):.2f} / "
-              f"{np.mean(tr >= tr.max() - 0.005):.2f} of the 2nd half")
+              f"{tr.min():.2f}..{tr.max():.2f}, at 0 / 1 {np.mean(tr <= 0.001):.2f} / {np.mean(tr >= 0.999):.2f} of the 2nd half")
     if args.npz:
         np.savez(args.npz, t=t, e=e, v=v, cmd=rec.cmd, **{k: np.asarray(x) for k, x in ex.items()})
     return 0
