@@ -479,7 +479,7 @@ def test_a_parents_speed_weight_in_a_saturation_moves_to_the_airspeed_priority_b
     gg = energy_gains(AF.data)
     for p, s in ((0.5, share), (1.0, share), (1.0, 0.0)):
         st = np.zeros(N_INTEG)
-        g = _gains(w_conflict=1.0, w_edge=0.0, parent_priority=p, acc_ki=0.0)
+        g = _gains(w_conflict=1.0, w_edge=0.0, parent_priority=p, power_reserve=0.0, acc_ki=0.0)  # held at 1
         for _ in range(400):
             o = _step(st, g=g, lm=_lims(dag_share=s), v_cmd=24.0 + 10.0)
         assert o[3] == 1.0

@@ -138,7 +138,7 @@ N_INTEG = len(INTEG)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
             "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
-            "power_reserve": 0.0, "parent_priority": 0.0, "climb_reserve": 0.0}
+            "power_reserve": 0.05, "parent_priority": 0.0, "climb_reserve": 0.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
