@@ -61,15 +61,18 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
   airframe sinks faster at idle (the idle descent rises with airspeed), the excess limits itself.
   Below ``va_floor`` the path rate is
   also capped at ``us_k (V_a - va_floor) / V`` (a push, never a pull).
-* **A power reserve for the parents** (``power_reserve``, ``parent_priority``, ``climb_reserve``,
-  default 0; formation practice: the lead flies at reduced power so that its wingmen have some
-  left). An aircraft's share ``s`` is its height in the DAG over the DAG's height
+* **A power reserve for the parents** (``power_reserve``, default 0.05; ``parent_priority`` and
+  ``climb_reserve``, default 0; formation practice: the lead flies at reduced power so that its
+  wingmen have some left). An aircraft's share ``s`` is its height in the DAG over the DAG's height
   (:func:`reserve_shares`: 1 the root, 0 a leaf), in its ``lims`` row as ``dag_share``. The
   throttle stays within ``[r t, 1 - r (1 - t)]`` with ``r = s power_reserve`` and ``t`` the level
   trim throttle at the present airspeed (all of it below ``va_floor``); in a saturation the speed
   weight moves from ``w_conflict`` towards 2 by ``s parent_priority`` before the ``w_edge`` rise;
   the climb and descent limits are ``1 - s climb_reserve`` of the tables'. Measured on the
-  benchmark (docs/flight_control.md) none of them helps, hence the defaults.
+  benchmark (docs/flight_control.md): a small reserve (5 %) lowers the moderate-turbulence errors
+  a little, larger ones and the other two raise them (a parent at reduced power moves more with
+  the gusts, and an agent between the root and the leaves is a follower too: its reserve is its
+  own slot error).
 * **Bank limit.** Where the bank the turn needs is beyond the limit, the load
   factor is only what holds the path's vertical demand at the limiting bank
   (a turn that cannot be had is not turned into a climb).
