@@ -33,9 +33,11 @@ Sections
    fixed number of steps, split into the recording (which grows with the
    steps) and the rest; JSBSim: resident-set growth per loaded and trimmed
    aircraft.
-5. JSBSim: N = 1, 5, 10, 20 trimmed instances of ``aircraft/aerosonde`` at
-   120 Hz, the cost of ``fdm.run()`` alone per aircraft-step (no project
-   code), and the full co-simulation's cost per aircraft-step (``simulate``
+5. JSBSim: N = 1, 5, 10, 20 instances of ``aircraft/aerosonde`` at 120 Hz,
+   the cost of ``fdm.run()`` alone per aircraft-step (no project code; the
+   co-simulation's own aircraft, loaded and trimmed in their slots by the
+   backend's ``start``, so that the bare loop flies where and as the
+   co-simulation does: ``--where`` shows why), and the full co-simulation's cost per aircraft-step (``simulate``
    with that backend, its ``start`` excluded; the controller at the FDM rate,
    and at 40 Hz) and the ratios co-sim / bare; at N = 10 also the co-simulation with moderate
    coherent turbulence (one field for the ten aircraft, sampled at each every FDM step; its
@@ -79,6 +81,9 @@ TARGET_COSIM_OVER_BARE = 1.3  # at N = 10
 JSBSIM_HZ = 120.0
 #: the co-simulation row with turbulence: one coherent field for the ten aircraft (issue 15)
 TURBULENCE_ENV = {"turbulence": "moderate", "turbulence_field": "coherent"}
+#: the bare loop beside it with JSBSim's own turbulence of the same severity on every aircraft (its Milspec
+#: model, per aircraft: what the coherent field replaces), for the ratio to a bare JSBSim in turbulence
+JSBSIM_TURBULENCE_ENV = {"turbulence": "moderate", "turbulence_field": "jsbsim"}
 
 
 # ------------------------------------------------------------ the scenario
@@ -399,17 +404,8 @@ class _TimedBackend:
         return getattr(self._inner, name)
 
 
-def _cosim(n, duration, per_control=1, environment=None, extra=None):
-    """Full co-simulation cost per aircraft-step, the backend's ``start`` (load,
-    trim) excluded: ``simulate`` on a swarm of ``n`` Aerosondes at 120 Hz with
-    the controller every ``per_control`` FDM steps (1: at the FDM rate, as the
-    bundled scenarios run it at their 100 Hz; 3: a 40 Hz guidance loop).
-    Seconds per aircraft-step of the loop (between the first and the last
-    progress call, as for the kinematic figures) and of the whole call
-    (set-up and teardown in, ``start`` out), with the fast lane's split."""
-    from fwformation.backends import get_backend
-    from fwformation.sim.loop import simulate
-
+def _cosim_scenario(n, duration, per_control=1, environment=None, extra=None):
+    """The bench's co-simulation scenario: ``n`` Aerosondes at 120 Hz, the controller every ``per_control`` FDM steps."""
     dt = per_control / JSBSIM_HZ
     steps = int(round(duration / dt))
     d = swarm_dict(n, duration=steps * dt, dt=dt, spacing=15.0, omega=(0.0, 0.0, 0.02), v=23.0,
@@ -421,8 +417,41 @@ def _cosim(n, duration, per_control=1, environment=None, extra=None):
     if environment:
         d["environment"] = dict(environment)
     d.update(extra or {})
+    return parse_scenario(d, f"<bench co-sim {n}>")
 
-    scn = parse_scenario(d, f"<bench co-sim {n}>")
+
+def _bare_fleet(n, environment=None):
+    """The bare loop's aircraft: the co-simulation's own ``n`` Aerosondes, loaded and trimmed by the
+    JSBSim backend's ``start`` on the calm co-sim scenario (the same airframe file, place, height, airspeed
+    and headings as the co-simulation flies), then stepped with no project code between the ``run()``
+    calls. Returns ``(backend, runs)``; the caller closes the backend.
+
+    The place matters: JSBSim's ``run()`` costs about 6 % less at 0 deg N 0 deg E than at the scenarios'
+    default origin (47.4 deg N, 8.5 deg E), the same aircraft in the same trim
+    (``python tools/bench.py --where``), so a bare loop flown elsewhere than the co-simulation would bias
+    the ratio. Open loop, the fleet stays near its trim over the bench's few seconds. ``environment``: the
+    scenario's (e.g. :data:`JSBSIM_TURBULENCE_ENV`, JSBSim's own turbulence on every aircraft)."""
+    from fwformation.backends import get_backend
+    from fwformation.formation.ideal import initial_configurations
+
+    scn = _cosim_scenario(n, 1.0, environment=environment)
+    be = get_backend("jsbsim")
+    be.start(scn, initial_configurations(scn))
+    return be, [f.run for f in be.fdms]
+
+
+def _cosim(n, duration, per_control=1, environment=None, extra=None):
+    """Full co-simulation cost per aircraft-step, the backend's ``start`` (load,
+    trim) excluded: ``simulate`` on a swarm of ``n`` Aerosondes at 120 Hz with
+    the controller every ``per_control`` FDM steps (1: at the FDM rate, as the
+    bundled scenarios run it at their 100 Hz; 3: a 40 Hz guidance loop).
+    Seconds per aircraft-step of the loop (between the first and the last
+    progress call, as for the kinematic figures) and of the whole call
+    (set-up and teardown in, ``start`` out), with the fast lane's split."""
+    from fwformation.backends import get_backend
+    from fwformation.sim.loop import simulate
+
+    scn = _cosim_scenario(n, duration, per_control, environment, extra)
 
     def once():
         b = _TimedBackend(get_backend("jsbsim"))
@@ -494,36 +523,60 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
     have = "jsbsim" in BACKENDS
     note = None if have else "n/a (6-DOF backend not yet merged)"
     for n in sizes:
-        group = fdms[:n]
+        level = [f.run for f in fdms[:n]]  # trimmed level at 0 deg N 0 deg E: the bare loop of sessions before
+        fleet_be = None
+        group = level
+        if have:
+            try:
+                fleet_be, group = _bare_fleet(n)  # the co-simulation's own aircraft, where it flies them
+            except Exception as exc:  # report, do not die
+                row_error = f"{type(exc).__name__}: {exc}"
+                group = level
+            else:
+                row_error = None
+        else:
+            row_error = None
 
-        def loop():
+        def loop(runs=group):
             for _ in range(steps):
-                for f in group:
-                    f.run()
+                for run in runs:
+                    run()
 
         loop()  # warm-up
+        loop(level)
         row = {"n": n, "steps": steps, "runs": repeats,
                "cosim_s_per_aircraft_step": None, "cosim_over_bare": None, "cosim_error": None,
                "cosim_40hz_s_per_aircraft_step": None, "cosim_40hz_over_bare": None}
         co_once = co40_once = turb_once = None
+        turb_be = turb_runs = None
         if have:
             try:
                 co_once = _cosim(n, cosim_duration)
                 co40_once = _cosim(n, cosim_duration, per_control=3)
                 if n == 10:  # the same with the coherent turbulence field on (fwformation.atmosphere)
                     turb_once = _cosim(n, cosim_duration, environment=TURBULENCE_ENV)
+                    turb_be, turb_runs = _bare_fleet(n, JSBSIM_TURBULENCE_ENV)
             except Exception as exc:  # report, do not die
                 row["cosim_error"] = f"{type(exc).__name__}: {exc}"
+        if row_error and not row["cosim_error"]:
+            row["cosim_error"] = f"bare fleet: {row_error}"
         # interleaved: each co-sim run beside a bare loop timed just before it, so that the VM's
         # drifts in speed (up to 2x over minutes here) hit both sides of every ratio alike
         bares, cpus, cos, co40s, wholes, splits, ratios, ratios40 = [], [], [], [], [], [], [], []
         turbs, ratios_turb, splits_turb = [], [], []
+        bare_turbs, ratios_turb_jsb = [], []
+        if turb_runs is not None:
+            loop(turb_runs)  # warm-up
+        levels = []
         for _ in range(repeats):
             c0, t0 = time.process_time(), time.perf_counter()
             loop()
             bare_r = (time.perf_counter() - t0) / (steps * n)
             bares.append(bare_r)
             cpus.append((time.process_time() - c0) / (steps * n))
+            t0 = time.perf_counter()
+            loop(level)
+            levels.append((time.perf_counter() - t0) / (steps * n))
             if co_once is not None:
                 co, whole, split = co_once()
                 co40 = co40_once()[0]
@@ -538,9 +591,23 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
                 turbs.append(tu)
                 splits_turb.append(split_turb)
                 ratios_turb.append(tu / bare_r)
+            if turb_runs is not None:
+                t0 = time.perf_counter()
+                loop(turb_runs)
+                bt = (time.perf_counter() - t0) / (steps * n)
+                bare_turbs.append(bt)
+                ratios_turb_jsb.append(turbs[-1] / bt)
+        for be_ in (fleet_be, turb_be):
+            if be_ is not None:
+                be_.close()
         med = statistics.median
         row.update({"bare_s_per_aircraft_step": med(bares), "bare_times_s": [b * steps * n for b in bares],
-                    "bare_cpu_s_per_aircraft_step": med(cpus)})
+                    "bare_cpu_s_per_aircraft_step": med(cpus),
+                    "bare_fleet": "the co-simulation's aircraft (backend start)" if fleet_be is not None else
+                    "trimmed level at 0 deg N 0 deg E (no JSBSim backend)",
+                    # the same loop on aircraft trimmed level at 25 m/s, 100 m, 0 deg N 0 deg E (the bare loop
+                    # before this bench flew the co-simulation's own aircraft), interleaved with the one above
+                    "bare_level_equator_s_per_aircraft_step": med(levels)})
         if cos:
             row["cosim_s_per_aircraft_step"] = med(cos)
             row["cosim_whole_call_s_per_aircraft_step"] = med(wholes)
@@ -558,6 +625,11 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
             row["cosim_turbulence_over_bare_runs"] = ratios_turb
             row["cosim_turbulence_over_bare_fastest"] = min(turbs) / min(bares)
             row["cosim_turbulence_environment"] = dict(TURBULENCE_ENV)
+        if bare_turbs:  # bare JSBSim with its own turbulence (same severity, per aircraft), interleaved
+            row["bare_jsbsim_turbulence_s_per_aircraft_step"] = med(bare_turbs)
+            row["bare_jsbsim_turbulence_over_bare"] = med(bt / b for bt, b in zip(bare_turbs, bares))
+            row["cosim_turbulence_over_bare_jsbsim_turbulence"] = med(ratios_turb_jsb)
+            row["bare_jsbsim_turbulence_environment"] = dict(JSBSIM_TURBULENCE_ENV)
             if all(splits_turb):
                 row["cosim_turbulence_run_s_per_aircraft_step"] = med(sp["run_s"] for sp in splits_turb)
                 row["cosim_turbulence_compiled_s_per_aircraft_step"] = med(sp["compiled_s"] for sp in splits_turb)
@@ -569,7 +641,7 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
                 - row["cosim_compiled_s_per_aircraft_step"], 0.0)
         rows.append(row)
     return {
-        "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "straight and level, 25 m/s, 100 m",
+        "rate_hz": JSBSIM_HZ, "model": "aircraft/aerosonde", "trim": "the co-simulation's own aircraft, trimmed by its backend in their slots (23 m/s, 300 m, 47.4 N 8.5 E)",
         "cosim_available": have, "cosim_note": note,
         "load_and_trim_s_per_aircraft": load_s,
         "rss_bytes_per_aircraft": rss,
@@ -634,20 +706,13 @@ def bench_knowledge(n, steps, repeats, jsb_n, jsb_steps, cosim_duration):
     if "jsbsim" not in BACKENDS:
         return out
     os.environ.setdefault("JSBSIM_DEBUG", "0")
-    sys.path.insert(0, str(HERE))
-    from check_aircraft import load_aerosonde, trim_level  # noqa: E402
-
-    fdms = []
-    for _ in range(jsb_n):
-        f = load_aerosonde(1.0 / JSBSIM_HZ)
-        trim_level(f, 25.0, 100.0)
-        fdms.append(f)
+    fleet_be, runs_bare = _bare_fleet(jsb_n)  # the co-simulation's own aircraft, where it flies them
 
     def bare():
         t0 = time.perf_counter()
         for _ in range(jsb_steps):
-            for f in fdms:
-                f.run()
+            for run in runs_bare:
+                run()
         return (time.perf_counter() - t0) / (jsb_steps * jsb_n)
 
     bare()
@@ -666,6 +731,7 @@ def bench_knowledge(n, steps, repeats, jsb_n, jsb_steps, cosim_duration):
             jt[k].append(c)
             if split:
                 js[k].append(split)
+    fleet_be.close()
     out["jsbsim"] = {"n": jsb_n, "rate_hz": JSBSIM_HZ, "bare_s_per_aircraft_step": med(bares),
                      "rows": {k: {"s_per_aircraft_step": med(jt[k]), "over_bare": med(jr[k]), "over_bare_runs": jr[k],
                                   "over_bare_fastest": min(jt[k]) / min(bares),
@@ -674,6 +740,38 @@ def bench_knowledge(n, steps, repeats, jsb_n, jsb_steps, cosim_duration):
                                   "compiled_s_per_aircraft_step": min((x["compiled_s"] for x in js[k]), default=None)}
                               for k in cos}}
     return out
+
+
+def bench_where(repeats: int, n: int = 10, steps: int = 300) -> dict:
+    """JSBSim's ``run()`` cost by place: ``n`` Aerosondes trimmed level (23 m/s, 300 m, heading 0) at
+    0 deg N 0 deg E and at the scenarios' default origin, the two loops interleaved ``repeats`` times;
+    microseconds per aircraft-step, median and fastest (why the bare loop flies where the co-simulation does)."""
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    sys.path.insert(0, str(HERE))
+    from check_aircraft import load_aerosonde, trim_level  # noqa: E402
+
+    from fwformation.constants import ORIGIN_LAT_DEG, ORIGIN_LON_DEG
+
+    places = {"0 N 0 E": (0.0, 0.0), f"{ORIGIN_LAT_DEG:.1f} N {ORIGIN_LON_DEG:.1f} E (default origin)":
+              (ORIGIN_LAT_DEG, ORIGIN_LON_DEG)}
+    fleets = {}
+    for name, (lat, lon) in places.items():
+        runs = []
+        for _ in range(n):
+            f = load_aerosonde(1.0 / JSBSIM_HZ)
+            trim_level(f, 23.0, 300.0, 0.0, lat, lon)
+            runs.append(f.run)
+        fleets[name] = runs
+    times = {name: [] for name in places}
+    for rep in range(repeats + 1):
+        for name, runs in fleets.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                for run in runs:
+                    run()
+            if rep:  # the first round warms up
+                times[name].append((time.perf_counter() - t0) / (steps * n) * 1e6)
+    return {name: {"median_us": statistics.median(v), "fastest_us": min(v), "runs_us": v} for name, v in times.items()}
 
 
 # ------------------------------------------------------------------ report
@@ -752,6 +850,11 @@ def print_report(res: dict) -> None:
             print(f"   {r['n']:4d} {r['bare_s_per_aircraft_step'] * 1e6:8.1f} {r['cosim_s_per_aircraft_step'] * 1e6:14.1f}"
                   f" {r['cosim_over_bare']:7.2f} {r['cosim_40hz_s_per_aircraft_step'] * 1e6:13.1f}"
                   f" {r['cosim_40hz_over_bare']:7.2f}")
+        lv = [f"{r['n']}: {r['bare_level_equator_s_per_aircraft_step'] * 1e6:.1f}" for r in j["rows"]
+              if r.get("bare_level_equator_s_per_aircraft_step")]
+        if lv:
+            print(f"   (the bare loop on aircraft trimmed level at 25 m/s, 100 m, 0 N 0 E instead, us: {', '.join(lv)};"
+                  f" JSBSim steps faster there: --where)")
         r10 = [r for r in j["rows"] if r["n"] == 10 and r["cosim_over_bare"] is not None]
         if r10 and r10[0].get("cosim_run_s_per_aircraft_step"):
             r = r10[0]
@@ -772,6 +875,11 @@ def print_report(res: dict) -> None:
                       f"{r10[0]['cosim_turbulence_s_per_aircraft_step'] * 1e6:.1f} us, {v:.2f}x bare "
                       f"(target <= {TARGET_COSIM_OVER_BARE}: {'met' if v <= TARGET_COSIM_OVER_BARE else 'MISSED'}; "
                       f"fastest / fastest {r10[0]['cosim_turbulence_over_bare_fastest']:.2f})")
+                if r10[0].get("cosim_turbulence_over_bare_jsbsim_turbulence") is not None:
+                    print(f"   (bare JSBSim with its own moderate turbulence on every aircraft, Milspec, incoherent: "
+                          f"{r10[0]['bare_jsbsim_turbulence_s_per_aircraft_step'] * 1e6:.1f} us, "
+                          f"{r10[0]['bare_jsbsim_turbulence_over_bare']:.3f}x the calm bare loop; the co-sim with the "
+                          f"coherent field over it: {r10[0]['cosim_turbulence_over_bare_jsbsim_turbulence']:.2f}x)")
                 if r10[0].get("cosim_turbulence_run_s_per_aircraft_step") is not None:
                     print(f"   (with turbulence: JSBSim's run() {r10[0]['cosim_turbulence_run_s_per_aircraft_step'] * 1e6:.1f}, "
                           f"the compiled call {r10[0]['cosim_turbulence_compiled_s_per_aircraft_step'] * 1e6:.2f})")
@@ -814,9 +922,21 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for the smoke test")
     ap.add_argument("--repeats", type=int, help="runs per timing (default 5, --quick 2)")
     ap.add_argument("--rss-probe", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--where", action="store_true",
+                    help="only JSBSim's run() cost at 0 N 0 E against the default origin (why the bare loop flies "
+                         "the co-simulation's own aircraft)")
     ap.add_argument("--skip", nargs="*", default=[], choices=("kinematic", "paper", "cli", "memory", "jsbsim", "knowledge"),
                     help="sections to leave out")
     args = ap.parse_args(argv)
+    if args.where:
+        w = bench_where(args.repeats or 6)
+        for name, v in w.items():
+            print(f"{name:<40} run() {v['median_us']:.2f} us per aircraft-step (median), {v['fastest_us']:.2f} fastest")
+        a, b = (v["median_us"] for v in w.values())
+        print(f"the default origin / 0 N 0 E: {b / a:.3f}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(w, indent=1))
+        return 0
     if args.rss_probe:
         print(json.dumps(_rss_probe(args.rss_probe)))
         return 0

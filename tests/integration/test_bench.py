@@ -84,7 +84,8 @@ def test_jsbsim_figures(bench):
     assert j["rate_hz"] == 120.0 and j["rows"]
     assert _positive(j["load_and_trim_s_per_aircraft"])
     for r in j["rows"]:
-        assert _positive(r["bare_s_per_aircraft_step"])
+        assert _positive(r["bare_s_per_aircraft_step"]) and _positive(r["bare_level_equator_s_per_aircraft_step"])
+        assert r["bare_fleet"] == "the co-simulation's aircraft (backend start)", r["bare_fleet"]
         assert j["cosim_available"] and r["cosim_error"] is None, r["cosim_error"]
         for k in ("cosim_s_per_aircraft_step", "cosim_over_bare", "cosim_40hz_s_per_aircraft_step", "cosim_40hz_over_bare",
                   "cosim_over_bare_fastest"):
@@ -128,3 +129,34 @@ def test_swarm_generator_is_a_valid_feasible_scenario():
     assert rec.status == "ok"
     assert rec.pos_err_m[-1].max() < 0.01 * rec.pos_err_m[0].max()
     assert not rec.active[-1].any()
+
+
+@pytest.mark.jsbsim
+def test_bare_loop_flies_where_the_cosimulation_flies():
+    """The bare JSBSim loop's aircraft are the co-simulation's own, in their slots: the same place, height,
+    airspeed and heading as the backend's start gives them (a bare loop at 0 N 0 E runs ~5 % faster)."""
+    sys.path.insert(0, str(TOOL.parent))
+    try:
+        import bench as B
+    finally:
+        sys.path.remove(str(TOOL.parent))
+    from fwformation.backends import get_backend
+    from fwformation.constants import FT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG
+    from fwformation.formation.ideal import initial_configurations
+
+    be_bare, runs = B._bare_fleet(3)
+    scn = B._cosim_scenario(3, 1.0)
+    be = get_backend("jsbsim")
+    try:
+        be.start(scn, initial_configurations(scn))
+        assert len(runs) == 3
+        for fb, fc in zip(be_bare.fdms, be.fdms):
+            for prop in ("position/lat-geod-deg", "position/long-gc-deg", "position/h-sl-ft", "velocities/vt-fps",
+                         "attitude/psi-deg"):
+                assert fb[prop] == pytest.approx(fc[prop], rel=1e-12, abs=1e-9), prop
+            assert fb["position/lat-geod-deg"] == pytest.approx(ORIGIN_LAT_DEG, abs=0.01)
+            assert fb["position/long-gc-deg"] == pytest.approx(ORIGIN_LON_DEG, abs=0.01)
+            assert fb["velocities/vt-fps"] * FT_M == pytest.approx(23.0, abs=0.5)
+    finally:
+        be.close()
+        be_bare.close()
