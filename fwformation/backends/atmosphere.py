@@ -479,7 +479,7 @@ def _beta(a, b):
     return math.gamma(a) * math.gamma(b) / math.gamma(a + b)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _energy(k, scale, code, cnorm):
     """energy_spectrum for one wavenumber (code 0 von Karman, 1 Dryden; cnorm: von Karman's constant C)."""
     if code == 1:
@@ -489,14 +489,14 @@ def _energy(k, scale, code, cnorm):
     return cnorm * scale * x ** 4 / (1.0 + x * x) ** (17.0 / 6.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _taper_one(k, k_split):
     u = min(max(math.log(k / k_split) / math.log(2.0) + 0.5, 0.0), 1.0)
     c = math.cos(0.5 * math.pi * u)
     return c * c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _hi_lattice(kv, d, noise, scale, code, cnorm, sigma, k_split, dk3, R, mask, out):
     """Add one component field's high band to the lattice spectrum ``out`` (3, n, n, n), world components.
 
@@ -552,7 +552,7 @@ def _random_rotation(rng):
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _modes_at(k, a, b, pts):
     """The low band's modes summed at points (P, 3) directly: (P, 3)."""
     out = np.zeros((pts.shape[0], 3))
@@ -578,7 +578,7 @@ NPAR = 42  # P_ORIGIN: lat0, lon0 (rad), sin lat0, cos lat0, sin lon0, cos lon0 
 NO_FIELD = np.zeros((2, 2, 2, 3), dtype=np.float32)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lo_value(par, lo, x, y, z):
     """The low band at field point (x, y, z) by trilinear interpolation on its grid (held at the boundary
     outside, counted in ``par[P_CLAMP]``)."""
@@ -596,7 +596,7 @@ def _lo_value(par, lo, x, y, z):
     return _corners(lo, i, i + 1, j, j + 1, l, l + 1, fx - i, fy - j, fz - l)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _corners(g, i, i1, j, j1, l, l1, u, v, w):
     """Trilinear interpolation of the three components of grid ``g`` in the cell (i..i1, j..j1, l..l1)."""
     u0, v0, w0 = 1.0 - u, 1.0 - v, 1.0 - w
@@ -617,7 +617,7 @@ def _corners(g, i, i1, j, j1, l, l1, u, v, w):
     return r0, r1, r2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _field_value(par, lo, hi, x, y, z):
     """The turbulence at field point (x, y, z): low band (clamped grid) + high band (periodic lattice)."""
     a0, a1, a2 = _lo_value(par, lo, x, y, z)
@@ -643,18 +643,18 @@ def _field_value(par, lo, hi, x, y, z):
     return a0 + b0, a1 + b1, a2 + b2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample_lo(par, lo, x, y, z, out, q):
     out[q, 0], out[q, 1], out[q, 2] = _lo_value(par, lo, x, y, z)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample_field(par, lo, hi, x, y, z, out, q):
     """The turbulence at field point (x, y, z) into ``out[q]``."""
     out[q, 0], out[q, 1], out[q, 2] = _field_value(par, lo, hi, x, y, z)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample_points(par, lo, hi, pts, out, high_only):
     """The field (or with ``high_only`` its high band alone) at points (P, 3) into ``out``."""
     for q in range(pts.shape[0]):
@@ -666,7 +666,7 @@ def _sample_points(par, lo, hi, pts, out, high_only):
         out[q, 0], out[q, 1], out[q, 2] = u0, u1, u2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _wind_value(par, lo, hi, x, y, z, t):
     s = 1.0
     model = par[P_SHEAR]
@@ -687,7 +687,7 @@ def _wind_value(par, lo, hi, x, y, z, t):
     return wn, we, wd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wind_at(par, lo, hi, x, y, z, t, out, q):
     """The wind (NED, m/s) at NED position (x, y, z) m and time t s into ``out[q, :]``.
 
@@ -701,7 +701,7 @@ _WGS84_A = 6378137.0
 _WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sin_cos_near(a, a0, s0, c0):
     """sin(a), cos(a) from those of a0: a 7th-order series in the offset (exact to rounding within
     0.002 rad, 12 km here; libm beyond), four times cheaper than two libm calls."""

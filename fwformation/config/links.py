@@ -379,7 +379,7 @@ def link_schedule(spec: LinksSpec, dag, dt: float, n_steps: int, seed: int) -> L
                         float(spec.timeout_s), table)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _down(table, edges, dt, limit_s, down):
     """``down[k, f]``: some parent's data older than ``limit_s`` at step ``k`` (``(k - recv) dt``)."""
     E = edges.shape[0]
@@ -389,7 +389,7 @@ def _down(table, edges, dt, limit_s, down):
                 down[k, edges[e, 0]] = True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _schedule(prm, out_off, outages, u, dt, K, msg_off, msg_send, msg_arr, recv_t):
     """Every edge's messages (send step, delivery step or -1) and the newest received send step at
     every step (``recv_t`` (E, K + 1)); returns the longest delay in steps + 2 (the loop's ring length)."""

@@ -91,12 +91,12 @@ _ZR = 3.442619855899
 _U64 = np.uint64
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rotl(x, k):
     return (x << _U64(k)) | (x >> _U64(64 - k))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _next64(s0, s1, s2, s3):
     """xoshiro256**: the next output and the new state (four uint64, kept in registers by the callers)."""
     out = _rotl(s1 * _U64(5), 7) * _U64(9)
@@ -110,14 +110,14 @@ def _next64(s0, s1, s2, s3):
     return out, s0, s1, s2, s3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _uniform(s0, s1, s2, s3):
     """Uniform on (0, 1) from 53 random bits (never 0 or 1), and the new state."""
     u, s0, s1, s2, s3 = _next64(s0, s1, s2, s3)
     return (float(u >> _U64(11)) + 0.5) * (1.0 / 9007199254740992.0), s0, s1, s2, s3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _normal(s0, s1, s2, s3):
     """A standard normal deviate (Ziggurat) and the new state."""
     while True:
@@ -143,7 +143,7 @@ def _normal(s0, s1, s2, s3):
             return x, s0, s1, s2, s3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _normal3(s, i, scale0, scale1, scale2):
     """Three scaled normal deviates from agent ``i``'s stream ``s[i]`` (uint64 (N, 4))."""
     s0, s1, s2, s3 = s[i, 0], s[i, 1], s[i, 2], s[i, 3]
@@ -154,7 +154,7 @@ def _normal3(s, i, scale0, scale1, scale2):
     return scale0 * x, scale1 * y, scale2 * z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def normal_fill(state, out):
     """Fill ``out`` (1-D) with standard normal deviates from stream 0 of ``state`` (uint64 (1, 4)):
     the generator the estimators use, exposed for its tests."""
@@ -369,7 +369,7 @@ def know_before(k, kt, g):
     return gs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _angle(R):
     """The rotation angle of R (row-major 9-tuple), ``atan2(|axial|, (tr R - 1) / 2)``; below 0.2 rad
     (a formation's attitude errors) by the arctangent's series to t^15 (relative error < 3e-12)."""
@@ -501,7 +501,7 @@ def inner_loop_inputs(raw, R_path, c_v, c_euler, flown, kt, raw_m, Rp_m):
                     Rp_m[j, a, b] = Rp[3 * a + b]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ages(table, edges, down_b, start, rows, dt, ages, down):
     """The recorded link columns of steps ``start .. rows-1``: ``ages[j]`` (rows - start, N) the age of each
     agent's parent ``j`` data, s (NaN: no such parent), ``down`` the fallback flag as 0/1."""
@@ -529,7 +529,7 @@ _TKINDS = ("i1 f1 i2 i2 i1 b2 f3 f2 f2 i1 f2 f2 f2 f3 i2 f3 f2 i2 f2 b1 f3 f3 f2
 _TDTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_}
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _kt_of(addr):
     """The kernels' tuple (:meth:`Knowledge.arrays`) from the table at ``addr`` (its order: ``_TKINDS``)."""
     t = _at.table(addr, _TSLOT * 25)

@@ -28,7 +28,7 @@ from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cac
 __all__ = ["pi_step", "pi_step_batch"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pi_step(err, integ, kp, ki, dt, lo, hi, ff):
     """One PI step with clamping anti-windup (scalar).
 
@@ -64,7 +64,7 @@ def pi_step(err, integ, kp, ki, dt, lo, hi, ff):
     return u, integ
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pi_batch(err, integ, kp, ki, dt, lo, hi, ff, u_out, integ_out):
     for j in range(err.shape[0]):
         u_out[j], integ_out[j] = pi_step(err[j], integ[j], kp[j], ki[j], dt, lo[j], hi[j], ff[j])

@@ -139,7 +139,7 @@ _WIND_RATE_TAU_S = 3.0  # low-pass of the rate of (airspeed - ground speed): the
 _UPDRAFT_TAU_S = 0.5  # low-pass of the vertical wind the throttle's feed-forward takes off the climb
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def isa_density(h_m):
     """ISA troposphere density (kg/m^3) at altitude ``h_m`` (m), held below 0 and above 5 km.
 
@@ -151,12 +151,12 @@ def isa_density(h_m):
     return _RHO0 * (1.0 - x * (n - x * (n * (n - 1.0) / 2.0 - x * n * (n - 1.0) * (n - 2.0) / 6.0)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _table(lm, j, c, v):
     """Piecewise-linear interpolation in the 4-point table at ``lm[j, c:c + 8]`` (speeds, then values), held at its ends."""
     if v <= lm[j, c]:
@@ -169,7 +169,7 @@ def _table(lm, j, c, v):
     return lm[j, c + 2 * N_TABLE - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pi_scaled(err, integ, kp, ki, s, dt, lo, hi, ff):
     """PI with the scheduled error ``s err`` and clamping anti-windup: (output, integrator, saturated)."""
     u_free = ff + kp * s * err + ki * integ
@@ -180,7 +180,7 @@ def _pi_scaled(err, integ, kp, ki, s, dt, lo, hi, ff):
     return u, integ, u != u_free
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lift_bank(a0, a1, a2, x0, x1, x2, bz0, bz1, bz2):
     """The specific force the lift must give for a normal acceleration, and the bank that turns the lift onto it.
 
@@ -227,7 +227,7 @@ def lift_bank(a0, a1, a2, x0, x1, x2, bz0, bz1, bz2):
     return fn0, fn1, fn2, l0, l1, l2, fnn, d_bank
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")  # inlined: no call, no array arguments passed
 def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alpha, beta, nz,
                 ax, ay, az, R, wy, wz, v_cmd, dt, out):
     """One FDM step of the energy loop for one aircraft.
@@ -420,7 +420,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     out[7] = 1.0 if (protect or under or w_s > w_speed) else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def energy_autopilot(raw, c_v, c_h, c_euler, c_pqr, c_vt, c_alpha, c_beta, c_nz, a_est, R_path, cmd,
                      gains, lims, trims, integ, dt, surf):
     """:func:`energy_step` for every aircraft of the backend's read-out ``raw``; writes ``surf`` (M, 4) and ``integ``."""

@@ -55,12 +55,12 @@ def pack_gains(autopilot) -> tuple:
     return gains, lims, trims, integ
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_path, cmd,
                    gains, lims, trims, integ, dt, surf):
     """One step of the path inner loop for every aircraft; writes ``surf`` (M, 4) and ``integ``."""
@@ -118,7 +118,7 @@ def path_autopilot(raw, c_v, c_euler, c_pqr, c_alpha, c_beta, c_nz, a_est, R_pat
         surf[j, 0], surf[j, 1], surf[j, 2], surf[j, 3] = ail, ele, rud, thr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def path_frame_update(raw, c_v, v_prev, a_est, R_path, wx, h, tau):
     """After an FDM step: filtered acceleration, and the path frame carried onto the new velocity, rolled by ``wx h``."""
     k_f = h / (tau + h)
@@ -163,7 +163,7 @@ _WGS84_A = 6378137.0
 _WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble_state(raw, c_lat, c_lon, c_h, c_v, c_euler, c_pqr, c_vt, c_alpha, c_beta, c_nz, wind_fps,
                    R_path, a_est, wx, surf, origin_ecef, ecef_to_ned, path_mode, g, xi, extras):
     """The backend's state for every aircraft: controlled frames ``g`` (M, 4, 4) in the shared NED
@@ -215,7 +215,7 @@ def assemble_state(raw, c_lat, c_lon, c_h, c_v, c_euler, c_pqr, c_vt, c_alpha, c
             extras[j, 11 + q] = wind_fps[j, q] * FT
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fault_scan(raw, c_agl, c_gear, c_alpha, c_vt, alpha_stall, overspeed):
     """The first fault: (0, -1) none, (1, j) not finite, (2, j) ground contact, (3, j) stall, (4, j) overspeed."""
     m, ncol = raw.shape
@@ -242,7 +242,7 @@ C_V, C_EULER, C_PQR, C_ALPHA, C_BETA, C_NZ, C_AGL, C_GEAR, C_VT, C_LOOP = range(
 LOOP_PATH, LOOP_ENERGY = 0, 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inner_loop(raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf):
     """The inner loop ``cols[C_LOOP]`` names (the ``path`` loop, or the energy loop of
     :mod:`fwformation.backends.jsbsim.energy`) for every aircraft; writes ``surf`` and ``integ``."""
@@ -254,7 +254,7 @@ def inner_loop(raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf
                        a_est, R_path, cmd, gains, lims, trims, integ, h, surf)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def direct_autopilot_write(set_fn, wptr, raw, cols, a_est, R_path, cmd, gains, lims, trims, integ, h, surf):
     """The inner loop (:func:`inner_loop`) from ``raw``, its surfaces written to the FDMs through ``wptr``
     (:mod:`fwformation.backends.jsbsim.direct_io`): what comes before the FDMs' ``run()``."""
@@ -262,7 +262,7 @@ def direct_autopilot_write(set_fn, wptr, raw, cols, a_est, R_path, cmd, gains, l
     write_nodes(set_fn, wptr, surf)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def direct_after_run(get_fn, set_fn, rptr, wptr, raw, cols, v_prev, a_est, R_path, h, tau, alpha_stall, overspeed,
                      cmd, gains, lims, trims, integ, surf, more):
     """What comes after the FDMs' ``run()``: read every state through ``rptr``, carry the path frames,
