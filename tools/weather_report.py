@@ -84,6 +84,21 @@ def one(scn) -> dict:
     return out
 
 
+def envelope_verdict(scn) -> str:
+    """``fwformation check --backend jsbsim``'s verdict on the scenario (its mean wind included): "feasible", or
+    "infeasible: " and the first reason (a turbulent case is judged on its mean wind, as ``check`` does)."""
+    from fwformation.backends.jsbsim.airframe import find_airframe
+    from fwformation.formation.ideal import check_scenario, envelope_check
+
+    rep = envelope_check(scn, check_scenario(scn),
+                         lambda k: find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits)
+    if rep.feasible:
+        return "feasible"
+    bad = [a for a in rep.agents if a.problems]
+    more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+    return f"infeasible: {bad[0].id}: {bad[0].problems[0]}{more}"
+
+
 def _fmt(x, spec=".3g"):
     return "-" if x is None else format(x, spec)
 
@@ -95,6 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--altitudes", default="100,600", help="comma-separated reference altitudes, m")
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--quick", action="store_true", help="10 s, one seed, 100 m, calm and moderate only")
+    ap.add_argument("--markdown", action="store_true", help="also print the table as the docs' markdown")
     args = ap.parse_args(argv)
     alts = [100.0] if args.quick else [float(a) for a in args.altitudes.split(",")]
     dur = 10.0 if args.quick else args.duration
@@ -105,11 +121,14 @@ def main(argv=None) -> int:
             f"{'corr h mean/min':>16}{'corr v min':>11}{'rel gust m/s':>13}{'gust rms m/s':>15}  status")
     print(f"paper_5_helix on JSBSim, {dur:g} s, seeds 0..{nseeds - 1} (median over the seeds; max of the worst RMS)")
     print(head)
+    md = []
     for alt in alts:
         for label, env, seeded in cases:
             runs = [one(scenario(alt, dur, env, s)) for s in (range(nseeds) if seeded else [0])]
             key = f"{alt:g} m, {label}"
             res["cases"][key] = runs
+            verdict = envelope_verdict(scenario(alt, dur, env, 0))
+            res.setdefault("check", {})[key] = verdict
 
             def med(name):
                 v = [r[name] for r in runs if r.get(name) is not None]
@@ -125,6 +144,20 @@ def main(argv=None) -> int:
                   f"{_fmt(med('mean_corr_horizontal'), '+.2f') + ' / ' + _fmt(med('min_corr_horizontal'), '+.2f'):>16}"
                   f"{_fmt(med('min_corr_vertical'), '+.2f'):>11}{_fmt(med('max_relative_gust_rms_mps'), '.2f'):>13}"
                   f"{grms:>15}  {status}", flush=True)
+            if verdict != "feasible":
+                print(f"{'':6} {'':<20}check --backend jsbsim: {verdict}", flush=True)
+            md.append(f"| {alt:g} m | {label} | {_fmt(med('worst_rms_2nd_half_m'))} / {_fmt(max(worst) if worst else None)} m"
+                      f" | {_fmt(med('worst_rms_m'))} m"
+                      f" | {_fmt(med('mean_corr_horizontal'), '+.2f')} / {_fmt(med('min_corr_horizontal'), '+.2f')}"
+                      f" | {_fmt(med('min_corr_vertical'), '+.2f')} | {_fmt(med('max_relative_gust_rms_mps'), '.2f')}"
+                      f" | {grms.replace('/', ' / ')} | {status.replace('fault@', 'fault at ')} |"
+                      f" {'yes' if verdict == 'feasible' else '**no**'} |")
+    if args.markdown:
+        print()
+        print("| altitude | case | worst RMS 2nd half (median / max) | whole-run RMS | gust corr. with root, horizontal "
+              "(mean / min) | vertical (min) | relative gust RMS | gust RMS u/v/w | status | feasible (`check`) |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("\n".join(md))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0
