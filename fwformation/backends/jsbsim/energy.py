@@ -548,7 +548,8 @@ def energy_limits(limits: dict, af_data: dict | None = None) -> dict:
 
 
 def reserve_shares(parents) -> np.ndarray:
-    """Each agent's share of its airframe's ``power_reserve``: its height in the DAG over the DAG's height.
+    """Each agent's share of its airframe's ``power_reserve`` (and ``parent_priority``, ``climb_reserve``): its
+    height in the DAG over the DAG's height.
 
     The height of an agent is the longest chain of followers below it (0 for an agent nobody follows,
     a leaf); the DAG's height is the largest. The root (or the agent with the longest chain below it)
@@ -615,8 +616,6 @@ class EnergyAutopilot:
                 continue
             vs, ts = self.lims[j, kv:kv + N_TABLE], self.lims[j, kt:kt + N_TABLE]
             self.lims[j, ko] = self.trims[j, 3] - float(np.interp(float(va0[j]), vs, ts))
-        # the power reserve: the airframe's value, in effect as each aircraft's share of it (set_reserve_share;
-        # none until then: a lone aircraft has no followers)
         # the elevator schedule is 0 at this aircraft's own trim airspeed (its trim is the start's)
         pv, pt, po = (LIMITS.index(n) for n in ("pt_v0", "pt_t0", "pt_offset"))
         for j in range(self.m):
@@ -633,7 +632,7 @@ class EnergyAutopilot:
         for a leaf); the throttle then stays within ``[r t, 1 - r (1 - t)]``, ``r`` the reserve and ``t`` the
         level trim throttle at the present airspeed, except below the airspeed protection's floor.
         """
-        share = np.asarray(share, dtype=float).reshape(self.m)
+        share = np.asarray(share, dtype=float).reshape(self.m)  # until set: 0, a lone aircraft has no followers
         self.lims[:, LIMITS.index("dag_share")] = np.clip(share, 0.0, 1.0)
 
     def update(self, meas, R_path, omega_cmd, v_cmd):
