@@ -61,8 +61,8 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
   airframe sinks faster at idle (the idle descent rises with airspeed), the excess limits itself.
   Below ``va_floor`` the path rate is
   also capped at ``us_k (V_a - va_floor) / V`` (a push, never a pull).
-* **A power reserve for the parents** (``power_reserve``, default 0.05; ``parent_priority`` and
-  ``climb_reserve``, default 0; formation practice: the lead flies at reduced power so that its
+* **A power reserve for the parents** (``power_reserve``, ``parent_priority`` and
+  ``climb_reserve``, each default 0; formation practice: the lead flies at reduced power so that its
   wingmen have some left). An aircraft's share ``s`` is its height in the DAG over the DAG's height
   (:func:`reserve_shares`: 1 the root, 0 a leaf), in its ``lims`` row as ``dag_share``. The
   throttle stays within ``[r t, 1 - r (1 - t)]`` with ``r = s power_reserve`` and ``t`` the level
@@ -70,9 +70,10 @@ ArduPlane's and PX4's TECS share them (Lambregts' total energy control):
   weight moves from ``w_conflict`` towards 2 by ``s parent_priority`` before the ``w_edge`` rise;
   the climb and descent limits are ``1 - s climb_reserve`` of the tables'. Measured on the
   benchmark (docs/flight_control.md): a small reserve (5 %) lowers the moderate-turbulence errors
-  a little, larger ones and the other two raise them (a parent at reduced power moves more with
-  the gusts, and an agent between the root and the leaves is a follower too: its reserve is its
-  own slot error).
+  a little on the tuning seeds and not on the held-out one, and ends two of three severe-turbulence
+  weather runs in a fault; larger ones and the other two raise the errors (a parent at reduced power
+  moves more with the gusts, and an agent between the root and the leaves is a follower too: its
+  reserve is its own slot error). So all three are off by default.
 * **Bank limit.** Where the bank the turn needs is beyond the limit, the load
   factor is only what holds the path's vertical demand at the limiting bank
   (a turn that cannot be had is not turned into a climb).
@@ -141,7 +142,7 @@ N_INTEG = len(INTEG)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
             "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
-            "power_reserve": 0.05, "parent_priority": 0.0, "climb_reserve": 0.0}
+            "power_reserve": 0.0, "parent_priority": 0.0, "climb_reserve": 0.0}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
