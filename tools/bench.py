@@ -743,8 +743,9 @@ def bench_knowledge(n, steps, repeats, jsb_n, jsb_steps, cosim_duration):
 
 
 def bench_where(repeats: int, n: int = 10, steps: int = 300) -> dict:
-    """JSBSim's ``run()`` cost by place: ``n`` Aerosondes trimmed level (23 m/s, 300 m, heading 0) at
-    0 deg N 0 deg E and at the scenarios' default origin, the two loops interleaved ``repeats`` times;
+    """JSBSim's ``run()`` cost by place and wind: ``n`` Aerosondes trimmed level (23 m/s, 300 m, heading 0) at
+    0 deg N 0 deg E, at the scenarios' default origin, and there in a steady 5 m/s wind (trimmed in it),
+    the loops interleaved ``repeats`` times;
     microseconds per aircraft-step, median and fastest (why the bare loop flies where the co-simulation does)."""
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     sys.path.insert(0, str(HERE))
@@ -752,14 +753,16 @@ def bench_where(repeats: int, n: int = 10, steps: int = 300) -> dict:
 
     from fwformation.constants import ORIGIN_LAT_DEG, ORIGIN_LON_DEG
 
-    places = {"0 N 0 E": (0.0, 0.0), f"{ORIGIN_LAT_DEG:.1f} N {ORIGIN_LON_DEG:.1f} E (default origin)":
-              (ORIGIN_LAT_DEG, ORIGIN_LON_DEG)}
+    origin = f"{ORIGIN_LAT_DEG:.1f} N {ORIGIN_LON_DEG:.1f} E (default origin)"
+    places = {"0 N 0 E": (0.0, 0.0, None), origin: (ORIGIN_LAT_DEG, ORIGIN_LON_DEG, None),
+              # the same in a steady 5 m/s wind from the west, trimmed in it: what JSBSim's own step costs in a wind
+              f"{origin}, 5 m/s wind": (ORIGIN_LAT_DEG, ORIGIN_LON_DEG, (0.0, 5.0, 0.0))}
     fleets = {}
-    for name, (lat, lon) in places.items():
+    for name, (lat, lon, wind) in places.items():
         runs = []
         for _ in range(n):
             f = load_aerosonde(1.0 / JSBSIM_HZ)
-            trim_level(f, 23.0, 300.0, 0.0, lat, lon)
+            trim_level(f, 23.0, 300.0, 0.0, lat, lon, wind_ned_mps=wind)
             runs.append(f.run)
         fleets[name] = runs
     times = {name: [] for name in places}
@@ -924,7 +927,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rss-probe", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--where", action="store_true",
                     help="only JSBSim's run() cost at 0 N 0 E against the default origin (why the bare loop flies "
-                         "the co-simulation's own aircraft)")
+                         "the co-simulation's own aircraft), and there in a steady wind")
     ap.add_argument("--skip", nargs="*", default=[], choices=("kinematic", "paper", "cli", "memory", "jsbsim", "knowledge"),
                     help="sections to leave out")
     args = ap.parse_args(argv)
@@ -932,8 +935,8 @@ def main(argv=None) -> int:
         w = bench_where(args.repeats or 6)
         for name, v in w.items():
             print(f"{name:<40} run() {v['median_us']:.2f} us per aircraft-step (median), {v['fastest_us']:.2f} fastest")
-        a, b = (v["median_us"] for v in w.values())
-        print(f"the default origin / 0 N 0 E: {b / a:.3f}")
+        a, b, c = (v["median_us"] for v in w.values())
+        print(f"the default origin / 0 N 0 E: {b / a:.3f}; in the wind / calm at the default origin: {c / b:.3f}")
         if args.json:
             Path(args.json).write_text(json.dumps(w, indent=1))
         return 0
