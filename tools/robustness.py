@@ -325,6 +325,9 @@ def main(argv=None) -> int:
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
     ap.add_argument("--override", metavar="JSON", help='for experiments: airframe data changed in every run, '
                     'e.g. \'{"energy": {"v_bw": 2.0}}\' (not for the docs table)')
+    ap.add_argument("--ka", type=float, metavar="KA",
+                    help="for experiments: the formation controller's ka in every random case instead of 0.3 "
+                         "(not for the docs table)")
     ap.add_argument("--data", action="append", default=[], metavar="NAME=FILE",
                     help="fly airframe NAME's formations with the data in FILE (e.g. a `fwformation tune` output), "
                     "to compare it with NAME's own on the same formations; repeatable")
@@ -335,8 +338,8 @@ def main(argv=None) -> int:
     weather = [w for w in args.weather.split(",") if w]
     loops = [x for x in args.inner_loop.split(",") if x]
     overrides = json.loads(args.override) if args.override else None
-    if overrides and args.write_docs:
-        raise SystemExit("--override is for experiments: no --write-docs with it")
+    if (overrides or args.ka is not None) and args.write_docs:
+        raise SystemExit("--override and --ka are for experiments: no --write-docs with them")
     # each airframe's seed index: the bundled ones by their place in AIRFRAMES, any other (a tuned one) after them
     others = sorted(set(airframes) - set(AIRFRAMES))
     order = [(ai, af) for ai, af in enumerate(AIRFRAMES) if af in airframes]
@@ -351,7 +354,7 @@ def main(argv=None) -> int:
                     if loop == "kinematic" and w != weather[0]:
                         continue  # the kinematic model flies no weather: once is enough
                     tasks.append({"data": data, "airframe": af, "weather": w, "inner_loop": loop, "field": args.field,
-                                  "case": i, "kind": kind, "label": f"{af}-{i}"})
+                                  "case": i, "kind": kind, "label": f"{af}-{i}", "ka": args.ka})
     if args.named:
         tasks += _named_tasks(loops, args.field, args.duration)
     swap = dict(item.split("=", 1) for item in args.data)
