@@ -431,13 +431,18 @@ def _bare_fleet(n, environment=None):
     (``python tools/bench.py --where``), so a bare loop flown elsewhere than the co-simulation would bias
     the ratio. Open loop, the fleet stays near its trim over the bench's few seconds. ``environment``: the
     scenario's (e.g. :data:`JSBSIM_TURBULENCE_ENV`, JSBSim's own turbulence on every aircraft)."""
+    be = started_backend(_cosim_scenario(n, 1.0, environment=environment))
+    return be, [f.run for f in be.fdms]
+
+
+def started_backend(scn):
+    """A JSBSim backend started on ``scn`` (its aircraft loaded and trimmed in their slots), not flown."""
     from fwformation.backends import get_backend
     from fwformation.formation.ideal import initial_configurations
 
-    scn = _cosim_scenario(n, 1.0, environment=environment)
     be = get_backend("jsbsim")
     be.start(scn, initial_configurations(scn))
-    return be, [f.run for f in be.fdms]
+    return be
 
 
 def _cosim(n, duration, per_control=1, environment=None, extra=None):
@@ -524,18 +529,12 @@ def bench_jsbsim(sizes, steps, repeats, cosim_duration):
     note = None if have else "n/a (6-DOF backend not yet merged)"
     for n in sizes:
         level = [f.run for f in fdms[:n]]  # trimmed level at 0 deg N 0 deg E: the bare loop of sessions before
-        fleet_be = None
-        group = level
+        fleet_be, group, row_error = None, level, None
         if have:
             try:
                 fleet_be, group = _bare_fleet(n)  # the co-simulation's own aircraft, where it flies them
             except Exception as exc:  # report, do not die
                 row_error = f"{type(exc).__name__}: {exc}"
-                group = level
-            else:
-                row_error = None
-        else:
-            row_error = None
 
         def loop(runs=group):
             for _ in range(steps):

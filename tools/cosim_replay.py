@@ -87,15 +87,6 @@ def _record(scn, n):
     return np.array(surf), np.array(wind), np.array(state)
 
 
-def _fleet(scn):
-    from fwformation.backends import get_backend
-    from fwformation.formation.ideal import initial_configurations
-
-    be = get_backend("jsbsim")
-    be.start(scn, initial_configurations(scn))
-    return be
-
-
 def main(argv=None) -> int:
     """Parse the options, record, check the replay, time the three loops."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -141,17 +132,17 @@ def main(argv=None) -> int:
                 run()
         return (time.perf_counter() - t0) / (steps * o.n)
 
-    be = _fleet(scn)
+    be = bench.started_backend(scn)
     replay(be, check=True)  # the same flight, bit for bit, or an error
     be.close()
     print(f"replay check: the replayed flight's final states equal the co-simulation's ({steps} FDM steps, "
           f"{o.n} aircraft{', coherent turbulence' if with_wind else ''})")
     rows = {"bare": [], "replay": [], "co-sim": [], "run": [], "compiled": []}
     for _ in range(o.rounds):
-        be = _fleet(scn)
+        be = bench.started_backend(scn)
         rows["bare"].append(bare(be))
         be.close()
-        be = _fleet(scn)
+        be = bench.started_backend(scn)
         rows["replay"].append(replay(be))
         be.close()
         be = get_backend("jsbsim")

@@ -87,11 +87,9 @@ def one(scn) -> dict:
 def envelope_verdict(scn) -> str:
     """``fwformation check --backend jsbsim``'s verdict on the scenario (its mean wind included): "feasible", or
     "infeasible: " and the first reason (a turbulent case is judged on its mean wind, as ``check`` does)."""
-    from fwformation.backends.jsbsim.airframe import find_airframe
-    from fwformation.formation.ideal import check_scenario, envelope_check
+    from fwformation.backends.jsbsim.airframe import envelope_report
 
-    rep = envelope_check(scn, check_scenario(scn),
-                         lambda k: find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits)
+    rep = envelope_report(scn)
     if rep.feasible:
         return "feasible"
     bad = [a for a in rep.agents if a.problems]

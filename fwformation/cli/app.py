@@ -204,18 +204,10 @@ def cmd_check(args) -> int:
     scn = _load(args.scenario, args.duration, max_mb=args.max_scenario_mb)
     rep = check_scenario(scn)
     if args.backend == "jsbsim":
-        from fwformation.backends.jsbsim.airframe import find_airframe
-        from fwformation.formation.ideal import envelope_check
+        from fwformation.backends.jsbsim.airframe import envelope_report
 
         _check_jsbsim_inputs(scn)
-        virtual = scn.backend.leader == "virtual"
-
-        def limits_of(k):
-            if virtual and k == scn.dag.root:
-                return None
-            return find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits
-
-        rep = envelope_check(scn, rep, limits_of)
+        rep = envelope_report(scn, rep)
     if args.json:
         print(json.dumps(rep.to_dict(), indent=2))
         return EXIT_OK if rep.feasible else EXIT_INFEASIBLE

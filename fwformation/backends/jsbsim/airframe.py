@@ -222,6 +222,38 @@ _XML_OK: set = set()
 _MAX_XML_BYTES = 20_000_000
 
 
+def envelope_report(scn, report=None):
+    """``fwformation check --backend jsbsim``'s report: the scenario's feasibility check with each flown
+    agent's airframe envelope added (:func:`fwformation.formation.ideal.envelope_check`; a virtual root is
+    not flown and keeps the scenario's limits).
+
+    Parameters
+    ----------
+    scn : Scenario
+    report : CheckReport, optional
+        The kinematic check of ``scn`` (:func:`fwformation.formation.ideal.check_scenario`); made when not given.
+
+    Returns
+    -------
+    CheckReport
+
+    Raises
+    ------
+    AirframeError
+        An agent names an airframe that cannot be found or read.
+    """
+    from fwformation.formation.ideal import check_scenario, envelope_check
+
+    virtual = scn.backend.leader == "virtual"
+
+    def limits_of(k):
+        if virtual and k == scn.dag.root:
+            return None
+        return find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits
+
+    return envelope_check(scn, check_scenario(scn) if report is None else report, limits_of)
+
+
 def _check_model_xml(xml: Path, name: str) -> None:
     """The airframe's JSBSim XML exists and is a well-formed ``<fdm_config>`` document (checked once per file version),
     so that a missing, empty or malformed model is an input error before a run, not a fault during it."""
