@@ -4,7 +4,7 @@ Numba keys a cached function on its own source file only. The kernels call
 each other across files (the fast lane in ``backends/jsbsim/lane.py`` compiles in the
 controller of ``formation/kernels.py``, the inner loop of ``backends/jsbsim/kernels.py`` and the
 property I/O of ``backends/jsbsim/direct_io.py`` and the links and estimators of
-``sim/knowledge.py``; the P-RTI table of ``formation/prti_kernels.py`` uses the geometry kernels),
+``sim/knowledge.py`` and the leader's air-mass reference of ``sim/airmass.py``; the P-RTI table of ``formation/prti_kernels.py`` uses the geometry kernels),
 so after an edit of one file a cached
 caller elsewhere would keep running the old code. Importing this module
 (every kernel module does, before its first ``@njit``) puts in front of
@@ -30,7 +30,8 @@ KERNEL_FILES = tuple(os.path.join(_HERE, *f.split("/")) for f in (
     "geometry/kernels.py", "geometry/lie.py", "formation/kernels.py", "backends/jsbsim/kernels.py",
     "backends/jsbsim/direct_io.py", "backends/jsbsim/lane.py", "backends/atmosphere.py",
     "formation/prti_kernels.py", "sim/knowledge.py", "backends/jsbsim/energy.py", "sim/pi.py",
-    "formation/laws.py", "formation/control.py", "formation/feasibility.py", "config/links.py", "sim/argtable.py"))
+    "formation/laws.py", "formation/control.py", "formation/feasibility.py", "config/links.py", "sim/argtable.py",
+    "sim/airmass.py"))
 
 
 def kernel_stamp() -> str:

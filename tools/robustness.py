@@ -204,6 +204,8 @@ def fly(task: dict) -> dict:
     data["environment"] = environment(task["weather"], task["field"])
     if task.get("ka") is not None:
         data["controller"]["ka"] = task["ka"]
+    if task.get("backend_set"):
+        data["backend"].update(task["backend_set"])
     scn = parse_scenario(data, data["name"])
     if task.get("overrides"):
         _override_airframes(task["overrides"])
@@ -325,6 +327,8 @@ def main(argv=None) -> int:
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
     ap.add_argument("--override", metavar="JSON", help='for experiments: airframe data changed in every run, '
                     'e.g. \'{"energy": {"v_bw": 2.0}}\' (not for the docs table)')
+    ap.add_argument("--backend-set", metavar="JSON",
+                    help='for experiments: keys set in every run\'s backend section, e.g. \'{"leader_air": "none"}\'')
     ap.add_argument("--ka", type=float, metavar="KA",
                     help="for experiments: the formation controller's ka in every random case instead of 0.3 "
                          "(not for the docs table)")
@@ -338,8 +342,9 @@ def main(argv=None) -> int:
     weather = [w for w in args.weather.split(",") if w]
     loops = [x for x in args.inner_loop.split(",") if x]
     overrides = json.loads(args.override) if args.override else None
-    if (overrides or args.ka is not None) and args.write_docs:
-        raise SystemExit("--override and --ka are for experiments: no --write-docs with them")
+    backend_set = json.loads(args.backend_set) if args.backend_set else None
+    if (overrides or args.ka is not None or backend_set) and args.write_docs:
+        raise SystemExit("--override, --backend-set and --ka are for experiments: no --write-docs with them")
     # each airframe's seed index: the bundled ones by their place in AIRFRAMES, any other (a tuned one) after them
     others = sorted(set(airframes) - set(AIRFRAMES))
     order = [(ai, af) for ai, af in enumerate(AIRFRAMES) if af in airframes]
@@ -360,6 +365,7 @@ def main(argv=None) -> int:
     swap = dict(item.split("=", 1) for item in args.data)
     for t in tasks:
         t["overrides"] = overrides
+        t["backend_set"] = backend_set
         if t["airframe"] in swap and t["inner_loop"] != "kinematic":
             t["data"] = copy.deepcopy(t["data"])
             t["data"]["backend"]["aircraft"] = swap[t["airframe"]]

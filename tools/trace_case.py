@@ -3,7 +3,7 @@
 
     python tools/robustness.py ... --json FILE          # find the bad case (airframe, case index)
     python tools/trace_case.py --airframe J3Cub --case 3 --weather moderate [--seed 1] [--loop energy]
-                               [--override '{"energy": {...}}'] [--npz FILE]
+                               [--override '{"energy": {...}}'] [--backend-set JSON] [--npz FILE]
 
 Flies case ``--case`` of ``--airframe`` (the same draw as the benchmark's, seed words ``[seed,
 airframe index, case]``) and prints, for every follower, the second-half RMS of its slot error
@@ -80,6 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--field", default="coherent")
     ap.add_argument("--duration", type=float, default=80.0)
     ap.add_argument("--override", metavar="JSON")
+    ap.add_argument("--backend-set", metavar="JSON", help="keys set in the case's backend section (as robustness.py's)")
     ap.add_argument("--npz", metavar="FILE", help="save the traces (t, slot errors, extras)")
     args = ap.parse_args(argv)
     ai = list(robustness.AIRFRAMES).index(args.airframe) if args.airframe in robustness.AIRFRAMES else None
@@ -90,6 +91,8 @@ def main(argv=None) -> int:
     data = robustness.random_scenario([args.seed, ai, args.case], args.airframe, kind, args.duration)
     data["backend"]["inner_loop"] = args.loop
     data["environment"] = robustness.environment(args.weather, args.field)
+    if args.backend_set:
+        data["backend"].update(json.loads(args.backend_set))
     res = trace(data, json.loads(args.override) if args.override else None)
     rec, e, scn = res["rec"], res["e"], res["scn"]
     t = rec.t

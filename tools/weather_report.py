@@ -48,6 +48,9 @@ CASES = [
 ]
 
 
+BACKEND_SET: dict = {}  # --backend-set (experiments)
+
+
 def scenario(altitude_m: float, duration_s: float, env: dict, seed: int):
     import yaml
 
@@ -59,6 +62,8 @@ def scenario(altitude_m: float, duration_s: float, env: dict, seed: int):
     data["reference"]["initial"]["position"][2] = -float(altitude_m)
     if env:
         data["environment"] = dict(env)
+    if BACKEND_SET:
+        data.setdefault("backend", {}).update(BACKEND_SET)
     return parse_scenario(data, f"paper_5_helix@{altitude_m:g}m")
 
 
@@ -109,11 +114,20 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--quick", action="store_true", help="10 s, one seed, 100 m, calm and moderate only")
     ap.add_argument("--markdown", action="store_true", help="also print the table as the docs' markdown")
+    ap.add_argument("--backend-set", metavar="JSON", help="for experiments: keys set in every run's backend section")
+    ap.add_argument("--cases", help="for experiments: only these cases, '|'-separated labels (e.g. 'severe, coherent')")
     args = ap.parse_args(argv)
+    if args.backend_set:
+        BACKEND_SET.update(json.loads(args.backend_set))
     alts = [100.0] if args.quick else [float(a) for a in args.altitudes.split(",")]
     dur = 10.0 if args.quick else args.duration
     nseeds = 1 if args.quick else args.seeds
     cases = [c for c in CASES if c[0] in ("calm", "moderate, coherent", "moderate, jsbsim")] if args.quick else CASES
+    if args.cases:
+        want = set(args.cases.split("|"))
+        cases = [c for c in cases if c[0] in want]
+        if len(cases) != len(want):
+            raise SystemExit(f"--cases: unknown case among {sorted(want)}; the cases are {[c[0] for c in CASES]}")
     res: dict = {"duration_s": dur, "seeds": nseeds, "altitudes_m": alts, "cases": {}}
     head = (f"{'alt m':>6} {'case':<20}{'worst RMS 2nd half m':>22}{'(max)':>8}{'whole-run m':>13}"
             f"{'corr h mean/min':>16}{'corr v min':>11}{'rel gust m/s':>13}{'gust rms m/s':>15}  status")

@@ -135,6 +135,8 @@ class _Run:
         if recorder.failure is not None:
             self.output_failure = recorder.failure
         self.summary["backends"][name] = summary_entry(status, f"{name}.csv", metrics)
+        if info and "leader_air" in info:  # the reference rode the air (fwformation.sim.airmass): by how much
+            self.summary["backends"][name]["leader_air"] = info["leader_air"]
         self.current = None
         if e.status == "fault":
             self.code = EXIT_FAULT

@@ -131,6 +131,14 @@ class BackendSpec:
     leader: str = "aircraft"  # "aircraft": the root is flown too; "virtual": the root is the kinematic reference
     fdm_hz_line: int | None = None
     parent_twist: str = "commanded"  # the parents' twists the followers feed forward: "commanded" or "measured"
+    # a flown root's reference rides the air's vertical motion in turbulence (fwformation.sim.airmass): "auto" (the
+    # default, by tools/robustness.py and weather_report.py: "vertical" in light and moderate turbulence on the
+    # coherent field, "none" in severe and in JSBSim's per-aircraft gusts, which the followers do not share),
+    # "vertical" or "none"; the wind it rides low-passed with leader_air_filter_s, its
+    # offset decaying back to the scenario's path with leader_air_recovery_s (None: never)
+    leader_air: str = "auto"
+    leader_air_recovery_s: float | None = 60.0
+    leader_air_filter_s: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -476,13 +484,26 @@ def default_fdm_hz(dt_s: float) -> float:
 
 def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
     d = BackendSpec()
-    v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist"), (), line)
+    v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist", "leader_air",
+                                "leader_air_recovery_s", "leader_air_filter_s"), (), line)
     fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, default=default_fdm_hz(dt_s))
     aircraft = _airframe_name(v, node, "backend.aircraft") if "aircraft" in node else d.aircraft
     inner = v.choice(node, "inner_loop", "backend.inner_loop", ("path", "energy", "rate"), d.inner_loop)
     leader = v.choice(node, "leader", "backend.leader", ("aircraft", "virtual"), d.leader)
     parent_twist = v.choice(node, "parent_twist", "backend.parent_twist", ("commanded", "measured"), d.parent_twist)
-    return BackendSpec(fdm_hz, aircraft.strip(), inner, leader, getattr(node, "lines", {}).get("fdm_hz"), parent_twist)
+    air = v.choice(node, "leader_air", "backend.leader_air", ("auto", "vertical", "none"), d.leader_air)
+    rec = d.leader_air_recovery_s
+    if _has(node, "leader_air_recovery_s") and node["leader_air_recovery_s"] is None:
+        rec = None  # null: the offset never decays
+    elif _has(node, "leader_air_recovery_s"):
+        rec = v.number(node, "leader_air_recovery_s", "backend.leader_air_recovery_s", positive=True, hi=1e6)
+    filt = v.number(node, "leader_air_filter_s", "backend.leader_air_filter_s", nonneg=True, hi=1e6,
+                    default=d.leader_air_filter_s)
+    if _has(node, "leader_air") and air == "vertical" and leader == "virtual":
+        v.fail("backend.leader_air", f"{air!r} moves a flown leader's reference with the air it flies in; "
+               "backend.leader is 'virtual' (no aircraft, no air)", v.line_of(node, "leader_air"))
+    return BackendSpec(fdm_hz, aircraft.strip(), inner, leader, getattr(node, "lines", {}).get("fdm_hz"), parent_twist,
+                       air, rec, filt)
 
 
 def _airframe_name(v: _V, node, path) -> str:

@@ -9,7 +9,9 @@ Per control step ``t_k = k dt``:
    its slot attitude ``R_bar(t)`` comes from Theorem 1 for that twist (P-RTI:
    recomputed every step) and its command from Theorem 3, then saturation;
 3. the backend advances every agent by ``dt`` (``backend.step(commands)``) and
-   the reference is integrated the same way, ``g_ref <- g_ref exp(dt xi_ref)``.
+   the reference is integrated the same way, ``g_ref <- g_ref exp(dt xi_ref)``. In turbulence, on a
+   backend that reports the wind, the root's ``xi_ref`` carries the air's vertical motion
+   (``backend.leader_air``, :mod:`fwformation.sim.airmass`): the reference rides the air.
 
 With ``prti_feedforward: exact`` (the default) and a time-varying reference,
 ``xi_ref`` of a step is the reference twist at the step's *midpoint* (the root
@@ -41,6 +43,7 @@ from fwformation.formation.controller import make_controller
 from fwformation.formation.ideal import ideal_slot_rates, initial_configurations
 from fwformation.formation.prti import exact_feedforward, twist_on
 from fwformation.geometry.lie import se3_exp
+from fwformation.sim.airmass import LeaderAir
 from fwformation.sim.types import ExtraColumns, Recording
 
 __all__ = ["simulate"]
@@ -128,6 +131,10 @@ class _RefTwist:
         if not (self.start <= k < self.end):
             self.table_at(k)
         return self.table[k - self.start]
+
+
+def _extra_values(extras):
+    return extras.values if isinstance(extras, ExtraColumns) else None
 
 
 def _extra_names(extras) -> tuple:
@@ -235,6 +242,7 @@ class _Run:
         self.rows = 0
         self.t0 = time.perf_counter()
         self.g_ref = scn.reference.g0.copy()
+        self.air = LeaderAir(scn, (), True)  # off until the backend has started (start: its extras say if it can)
         self.know = None
         self.names = ()
         self._warned = False  # extra signals that appeared after the start: said once
@@ -244,6 +252,7 @@ class _Run:
         scn, backend, rec = self.scn, self.backend, self.rec
         state = backend.start(scn, initial_configurations(scn))
         self.names = _extra_names(state.extras)
+        self.air = LeaderAir(scn, self.names, scn.backend.leader == "virtual")
         if scn.links is not None or scn.sensors is not None:
             self.know = _knowledge(scn, backend, state, self.xis.at(0))
             rec.allocate(scn, backend.name, self.names, (tuple(self.know.columns(0)), self.know.columns))
@@ -260,7 +269,8 @@ class _Run:
         rec, every = self.rec, self.rec.flush_every
         self.rows, err = run_lane(self.g_ref, _lane_tables(self.scn, self.rates, self.xis, self.scn.dag.n), rec.buffers,
                                   self.progress, know=self.know, flush=rec.flush if every else None, flush_every=every,
-                                  last_step=self.scn.n_steps, counters=rec.counters)
+                                  last_step=self.scn.n_steps, counters=rec.counters,
+                                  air=self.air if self.air.on else None)
         if err is not None:
             raise err
         return True
@@ -278,7 +288,7 @@ class _Run:
             if k >= xend:
                 xtab, xstart = xis.table_at(k), k
                 xend = xis.end
-            xk = xtab[k - xstart]
+            xk = self.air.twist(self.g_ref, xtab[k - xstart], _extra_values(state.extras), scn.dag.root)
             out = self._control(k, g, xk, state)
             self._record(k - row0, g, out, state.extras)
             rec.rows = self.rows = k + 1
@@ -290,6 +300,7 @@ class _Run:
                 row0 = rec.flush(self.rows)
             state = backend.step(out.cmd)
             self.g_ref = self.advance(self.g_ref, xk, dt)
+            self.air.advance()
             if progress is not None and (k + 1) % 100 == 0:
                 progress(100)
 
@@ -361,6 +372,7 @@ class _Run:
         """The run's Recording, with the backend's ``info`` and the knowledge (links, estimates) attached."""
         out = self.rec.recording()
         out.info = dict(getattr(self.backend, "info", None) or {})
+        out.info.update(self.air.info())
         out.knowledge = self.know
         return out
 

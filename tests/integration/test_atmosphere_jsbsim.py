@@ -124,8 +124,11 @@ def test_followers_25_m_apart_correlate_as_the_spectrum_says(tmp_path):
     """At 600 m, moderate (von Karman, L = 750-762 m there): the followers' zero-mean gust correlation with
     the root's, pooled over 5 seeds of 8 s, within 0.05 of R_ii(r) / sigma^2 = g(r) + (f(r) - g(r))
     (r_i / r)^2 at their separation (about 0.9). One 8 s record of one realisation scatters by about
-    0.05-0.1 (its few large eddies); the pool of five by under half that."""
-    base = load_scenario(write(tmp_path, HIGH)).with_duration(8.0)
+    0.05-0.1 (its few large eddies); the pool of five by under half that. The root holds the scenario's
+    reference (``leader_air: none``): the paths the field is sampled on are the ones this pool was drawn on."""
+    text = HIGH.replace("inner_loop: path}", "inner_loop: path, leader_air: none}")
+    assert text != HIGH
+    base = load_scenario(write(tmp_path, text)).with_duration(8.0)
     params = field_parameters(base)
     assert 740 < params.scale_h_m < 763
     num = {a: np.zeros(3) for a in ("F1", "F2")}

@@ -40,6 +40,7 @@ from fwformation.backends.jsbsim.kernels import C_EULER, C_V, assemble_state, di
 from fwformation.formation.kernels import _integrate_one, _step
 from fwformation.sim.argtable import b1 as _b1, b2 as _b2, f1 as _f1, f2 as _f2, f3 as _f3, f4 as _f4, g4 as _g4  # noqa: F401
 from fwformation.sim.argtable import i1 as _i1, i2 as _i2, table  # noqa: F401  - the readers the generated entry calls
+from fwformation.sim.airmass import air_advance, air_twist
 from fwformation.sim.recorder import ROWS_SLOT
 from fwformation.sim.knowledge import _KI_ACTIVE, _KI_ATT, _KI_GNSS, inner_loop_inputs, know_after, know_before
 
@@ -59,10 +60,12 @@ assert _ROWS == ROWS_SLOT  # the recorder reads the steps recorded there (Record
 
 @njit(cache=True, error_model="numpy")
 def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, src_ff):
+                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, src_ff,
+                        air_par, air_st, air_xi):
     """Step ``ctr[_K]``'s controller on the state ``g`` and its row; returns a LANE_ code.
     ``kt``: the links' and estimators' arrays (fwformation.sim.knowledge; inactive: none); ``src_ff`` (N, 6):
-    the scratch the exact P-RTI feed-forward's reported twists go to (allocated once per run, not per step)."""
+    the scratch the exact P-RTI feed-forward's reported twists go to (allocated once per run, not per step);
+    ``air_*``: the root's air-mass reference (fwformation.sim.airmass), its twist of the step in ``air_xi``."""
     k = ctr[_K]
     n = g.shape[0]
     r = k - ctr[_ROW0]  # the row of the recorder's buffer
@@ -82,7 +85,11 @@ def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, 
         src = cmd
     know = kt[0][_KI_ACTIVE] != 0
     gs = know_before(k, kt, g) if know else g
-    bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], g_ref, xi_ref[k - ctr[_RSTART]], gs, src,
+    xk = xi_ref[k - ctr[_RSTART]]
+    if air_par[0] != 0.0:
+        air_twist(air_par, air_st, g_ref[0], xk, ex[ctr[_ROOT], int(air_par[4])], air_xi)
+        xk = air_xi
+    bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], g_ref, xk, gs, src,
                 cmd, craw, active, pe, ae, R_bar, kt[4], kt[7], kt[10])
     if bad >= 0:
         ctr[_WHO] = bad
@@ -167,7 +174,7 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
           gains, lims, trims, integ, surf, cmd_f, flown, origin_ecef, ecef_to_ned, g_m, xi_m, ex_m, g_virtual,
           order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae, g_ref, xi_ref, rates, g, xi, ex,
           g_all, cmd_all, act_all, pe_all, ae_all, ex_all, atm_par, atm_lo, atm_hi, wptr_wind, wind_fps, tw_ptr,
-          wind_rec, kt, raw_m, Rp_m, tmp44, src_ff):
+          wind_rec, kt, raw_m, Rp_m, tmp44, src_ff, air_par, air_st, air_xi):
     """After the FDMs' ``run()``: see the module docstring. Returns a LANE_ code."""
     h, tau, dt = fpar[0], fpar[1], fpar[2]
     more = ctr[_S] + 1 < ctr[_KSUB]
@@ -194,7 +201,11 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
               g_m, xi_m, ex_m, g_virtual, g, xi, ex, wind_rec, tmp44)
     k = ctr[_K]
     out = tmp44
-    _integrate_one(g_ref[0], xi_ref[k - ctr[_RSTART]], dt, out)
+    if air_par[0] != 0.0:  # the reference rode the air this step (air_xi: its twist, fwformation.sim.airmass)
+        _integrate_one(g_ref[0], air_xi, dt, out)
+        air_advance(air_par, air_st)
+    else:
+        _integrate_one(g_ref[0], xi_ref[k - ctr[_RSTART]], dt, out)
     for a in range(4):
         for b in range(4):
             g_ref[0, a, b] = out[a, b]
@@ -205,18 +216,19 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
     code = _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                        cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m,
-                       src_ff)
+                       src_ff, air_par, air_st, air_xi)
     return LANE_ROW if code == LANE_OK else code
 
 
 @njit(cache=True, error_model="numpy")
 def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                 cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
-                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m, src_ff):
+                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m, src_ff,
+                air_par, air_st, air_xi):
     """Controller and row of step ``ctr[_K]``, then the first FDM step's inner loop and write."""
     code = _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt,
-                               src_ff)
+                               src_ff, air_par, air_st, air_xi)
     if code != LANE_OK:
         return code
     _flown_commands(cmd, flown, cmd_f)
@@ -259,6 +271,8 @@ ARGS = (
     # scratch, allocated once per run: a 4x4 (the reference's and a virtual root's step), the exact
     # feed-forward's reported twists (N, 6)
     ("tmp44", "f2"), ("src_ff", "f2"),
+    # the root's air-mass reference (fwformation.sim.airmass): parameters, state, the step's twist
+    ("air_par", "f1"), ("air_st", "f1"), ("air_xi", "f1"),
 )
 _DTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_, "g": np.float32}
 _LETTER = {np.dtype(v): k for k, v in _DTYPES.items()}
@@ -379,7 +393,7 @@ def _argument_table(args: dict) -> tuple[np.ndarray, list]:
 
 
 def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=None, flush=None, flush_every=None,
-             last_step=None, counters=None):
+             last_step=None, counters=None, air=None):
     """Fly the whole run in the lane; returns ``(rows recorded, error)``.
 
     ``backend`` is a started :class:`~fwformation.backends.jsbsim.backend.JSBSimBackend`
@@ -395,7 +409,8 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
     ``flush(rows)`` (a streaming recorder's hand-off), which returns the step now in buffer row 0.
     ``last_step`` is K (default: the buffers' length - 1). ``counters``: an int64 array of at
     least 12 to use as the lane's counters (the recorder's, so that it knows the steps recorded
-    at any moment). ``error`` is None, the :class:`~fwformation.errors.SimulationFault` that
+    at any moment). ``air``: the run's :class:`~fwformation.sim.airmass.LeaderAir` (its state is
+    updated in place) or None. ``error`` is None, the :class:`~fwformation.errors.SimulationFault` that
     ended the run, the KeyboardInterrupt, or the recorder's OutputError; the rows recorded
     before it are kept.
     Afterwards ``backend.lane_times`` holds the wall time spent in the FDMs'
@@ -449,7 +464,9 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         wptr_wind=getattr(be, "wptr_wind", np.zeros((m, 3), dtype=np.int64)), wind_fps=be.wind_fps,
         tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
         kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path),
-        tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)))
+        tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)),
+        air_par=air.par if air is not None else np.zeros(6), air_st=air.st if air is not None else np.zeros(5),
+        air_xi=air.xi if air is not None else np.zeros(6))
     tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
     addr = int(tab.ctypes.data)
     entry = _entry

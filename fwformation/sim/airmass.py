@@ -1,0 +1,126 @@
+"""The leader's reference through the air mass: ``backend.leader_air`` (``auto``, ``vertical``, ``none``).
+
+The root of the formation follows the scenario's reference (``g_ref``, integrated from
+``xi_ref``). Over the ground that reference is fixed; in turbulence the air the whole formation
+flies in rises and sinks by metres per second for tens of seconds, and a root that holds the
+reference against it spends its power on the air's motion: on an airframe with a small power
+margin it sits at full throttle, and its followers, which need more than it does on the outside
+of a turn or below it, have none left (``tools/trace_case.py``; docs/flight_control.md).
+
+With ``vertical`` (and ``auto``, the default, in the coherent turbulence field; chosen by
+``tools/robustness.py`` and ``tools/weather_report.py``: docs/flight_control.md) the reference rides the air's vertical motion, as a lead pilot does who flies attitude and power
+rather than a height. Every control step
+
+    u = lowpass(w_d - W_d) - d / T,
+
+``w_d`` the vertical wind at the root (NED, down +; what its air data give: inertial less air
+velocity), ``W_d`` the scenario's steady vertical wind (a steady up- or downdraft is part of the
+reference the scenario describes), the low-pass's time constant ``leader_air_filter_s`` (the
+air's slow motion is what costs power), ``d`` the accumulated offset and ``T``
+``leader_air_recovery_s`` (``None``: no recovery, the offset is the integral of the gusts). The
+motion is fed to the root's formation law as a velocity of its reference, the twist
+``xi_ref + (0, R_ref^T (0, 0, u))``, which the reference's own integration then moves it by: the
+root is commanded onto the path the air carries it on, not only pulled there by its position
+error. ``auto`` is ``none`` in JSBSim's own turbulence (``turbulence_field: jsbsim``), where every aircraft
+has a gust history of its own: the root's air is not its followers'. It acts only in turbulence (calm air and a steady wind have nothing to ride: those runs
+stay bit for bit what they were) and on a flown root.
+
+The followers are unchanged: their slots are relative to their parents, and the air they fly in
+is nearly the root's (``docs/atmosphere.md``: the coherent field's correlation at 15-40 m).
+
+One implementation for the generic loop and the JSBSim fast lane (:func:`air_twist`, compiled),
+so a run is bit-identical in both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
+
+__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "LeaderAir", "air_twist", "air_advance"]
+
+#: the turbulence ``auto`` rides in (the coherent field only)
+AUTO_SEVERITIES = ("light", "moderate")
+#: the extras column the root's vertical wind is read from (the JSBSim backend's ``wind_d``, m/s, down +)
+WIND_D_COLUMN = "wind_d"
+
+# par: [on, steady vertical wind W_d (m/s), 1 / recovery time (1/s, 0: none), dt (s), the extras column of w_d,
+#       the low-pass's coefficient dt / (tau + dt) (1: none)]
+# st:  [offset d (m, down +), this step's u (m/s), largest |d| so far (m), the low-passed gust (m/s), started]
+
+
+@njit(cache=True, error_model="numpy")
+def air_twist(par, st, g_ref, xi_row, w_d, out):
+    """This step's reference twist for the root: ``xi_row`` plus the air's vertical motion, into ``out`` (6,).
+
+    ``g_ref`` (4, 4) the reference now, ``w_d`` the vertical wind at the root (m/s, down +).
+    ``st[1]`` keeps the step's vertical velocity ``u`` for :func:`air_advance`.
+    """
+    gust = w_d - par[1]
+    if st[4] == 0.0:
+        st[3], st[4] = gust, 1.0
+    st[3] += par[5] * (gust - st[3])
+    u = st[3] - par[2] * st[0]
+    st[1] = u
+    for c in range(6):
+        out[c] = xi_row[c]
+    # the world velocity (0, 0, u) in the reference's body axes: row 2 of its rotation times u
+    out[3] += g_ref[2, 0] * u
+    out[4] += g_ref[2, 1] * u
+    out[5] += g_ref[2, 2] * u
+
+
+@njit(cache=True, error_model="numpy")
+def air_advance(par, st):
+    """The offset after the step (the reference itself moves by its integration of :func:`air_twist`'s twist)."""
+    st[0] += par[3] * st[1]
+    if abs(st[0]) > st[2]:
+        st[2] = abs(st[0])
+
+
+class LeaderAir:
+    """The root's air-mass reference of one run: its parameters, its state and what it did.
+
+    ``column`` is the index of the root's vertical wind in the backend's extras; ``None``: the
+    backend reports no wind (the kinematic model, an external autopilot) and nothing moves.
+    """
+
+    def __init__(self, scn, extras_names, virtual_root: bool):
+        spec = scn.backend
+        # only in turbulence: a steady wind has no vertical motion to ride (and calm runs stay bit for bit as they
+        # were); "auto" only in the coherent field, where the followers fly in the air the root rides, and up to
+        # moderate turbulence (in severe gusts the formation the ride swings stalls its slots at the slow edge)
+        env = scn.environment
+        mode = spec.leader_air
+        if mode == "auto":
+            mode = "vertical" if env.turbulence_field == "coherent" and env.turbulence in AUTO_SEVERITIES else "none"
+        self.on = (mode == "vertical" and not virtual_root and env.turbulence != "none"
+                   and WIND_D_COLUMN in tuple(extras_names))
+        self.column = tuple(extras_names).index(WIND_D_COLUMN) if self.on else None
+        rec, tau, dt = spec.leader_air_recovery_s, spec.leader_air_filter_s, float(scn.dt_s)
+        self.par = np.array([1.0 if self.on else 0.0, float(scn.environment.wind_ned_mps[2]),
+                             0.0 if rec is None else 1.0 / float(rec), dt,
+                             float(self.column) if self.on else -1.0, dt / (float(tau) + dt)])
+        self.st = np.zeros(5)
+        self.xi = np.zeros(6)  # the root's reference twist of the step (scratch)
+
+    def twist(self, g_ref, xi_row, extras_values, root: int):
+        """The step's reference twist (``xi_row`` itself when off)."""
+        if not self.on:
+            return xi_row
+        air_twist(self.par, self.st, g_ref, xi_row, float(extras_values[root, self.column]), self.xi)
+        return self.xi
+
+    def advance(self) -> None:
+        """After the step's reference integration: the offset (see :func:`air_advance`)."""
+        if self.on:
+            air_advance(self.par, self.st)
+
+    def info(self) -> dict:
+        """What the reference did, for the run's summary (empty when off)."""
+        if not self.on:
+            return {}
+        return {"leader_air": {"mode": "vertical", "offset_d_m": round(float(self.st[0]), 3),
+                               "max_abs_offset_m": round(float(self.st[2]), 3)}}
