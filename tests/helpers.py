@@ -72,6 +72,29 @@ agents:
 """
 
 
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def run_tool(name, *argv, timeout=600):
+    """Run ``tools/NAME`` in a fresh interpreter; its stdout (the test fails with its stderr if it exits non-zero)."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, str(TOOLS / name), *[str(a) for a in argv]], capture_output=True, text=True,
+                       timeout=timeout)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout
+
+
+def timed_rows(stdout, rows, hi):
+    """The number after each row label of ``rows`` in a tool's output, each checked to be in (0, hi)."""
+    out = {}
+    for row in rows:
+        line = next(ln for ln in stdout.splitlines() if ln.strip().startswith(row))
+        out[row] = float(line.strip()[len(row):].split()[0])
+        assert 0 < out[row] < hi, line
+    return out
+
+
 def in_formation(scn):
     return dataclasses.replace(scn, agents=tuple(
         dataclasses.replace(a, initial_position_error_m=(0, 0, 0), initial_attitude_error_rad=(0, 0, 0)) for a in scn.agents))

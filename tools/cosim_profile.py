@@ -74,6 +74,7 @@ def _rep_fault(r, raw, cols, alpha_stall, overspeed):
 
 _TMP44, _SRCFF = L._SLOT_OF["tmp44"], L._SLOT_OF["src_ff"]
 _AIRP, _AIRS, _AIRX = L._SLOT_OF["air_par"], L._SLOT_OF["air_st"], L._SLOT_OF["air_xi"]
+_AIRG, _AIRC = L._SLOT_OF["air_g"], L._SLOT_OF["air_xc"]
 O = L._OFFS  # where each argument starts in the table
 
 
@@ -115,7 +116,8 @@ def _t_control(r, addr):
                                    L._f1(t, O[37]), L._f1(t, O[38]), L._f3(t, O[39]), L._f2(t, O[40]), L._f3(t, O[41]), L._f3(t, O[42]),
                                    L._f2(t, O[43]), L._f2(t, O[44]), L._f4(t, O[45]), L._f3(t, O[46]), L._b2(t, O[47]), L._f2(t, O[48]),
                                    L._f2(t, O[49]), L._f3(t, O[50]), _kt(t), L._f2(t, O[_SRCFF]),
-                                   L._f1(t, O[_AIRP]), L._f1(t, O[_AIRS]), L._f1(t, O[_AIRX]))
+                                   L._f1(t, O[_AIRP]), L._f1(t, O[_AIRS]), L._f1(t, O[_AIRX]), L._f3(t, O[_AIRG]),
+                                   L._f1(t, O[_AIRC]))
     ctr[L._K], ctr[L._ROWS] = k0, rows0
     return s
 

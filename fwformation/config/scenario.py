@@ -139,6 +139,7 @@ class BackendSpec:
     leader_air: str = "auto"
     leader_air_recovery_s: float | None = 60.0
     leader_air_filter_s: float = 3.0
+    leader_air_tilt: bool = False  # the root's law is given the reference pitched onto the velocity it rides at
 
 
 @dataclass(frozen=True)
@@ -485,7 +486,7 @@ def default_fdm_hz(dt_s: float) -> float:
 def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
     d = BackendSpec()
     v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist", "leader_air",
-                                "leader_air_recovery_s", "leader_air_filter_s"), (), line)
+                                "leader_air_recovery_s", "leader_air_filter_s", "leader_air_tilt"), (), line)
     fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, default=default_fdm_hz(dt_s))
     aircraft = _airframe_name(v, node, "backend.aircraft") if "aircraft" in node else d.aircraft
     inner = v.choice(node, "inner_loop", "backend.inner_loop", ("path", "energy", "rate"), d.inner_loop)
@@ -499,11 +500,16 @@ def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
         rec = v.number(node, "leader_air_recovery_s", "backend.leader_air_recovery_s", positive=True, hi=1e6)
     filt = v.number(node, "leader_air_filter_s", "backend.leader_air_filter_s", nonneg=True, hi=1e6,
                     default=d.leader_air_filter_s)
+    tilt = d.leader_air_tilt
+    if _has(node, "leader_air_tilt"):
+        tilt = node["leader_air_tilt"]
+        if not isinstance(tilt, bool):
+            v.fail("backend.leader_air_tilt", f"must be true or false, got {_kind(tilt)}", v.line_of(node, "leader_air_tilt"))
     if _has(node, "leader_air") and air == "vertical" and leader == "virtual":
         v.fail("backend.leader_air", f"{air!r} moves a flown leader's reference with the air it flies in; "
                "backend.leader is 'virtual' (no aircraft, no air)", v.line_of(node, "leader_air"))
     return BackendSpec(fdm_hz, aircraft.strip(), inner, leader, getattr(node, "lines", {}).get("fdm_hz"), parent_twist,
-                       air, rec, filt)
+                       air, rec, filt, tilt)
 
 
 def _airframe_name(v: _V, node, path) -> str:

@@ -39,7 +39,7 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 
-__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "LeaderAir", "air_twist", "air_advance"]
+__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "LeaderAir", "air_twist", "air_frame", "air_advance"]
 
 #: the turbulence ``auto`` rides in (the coherent field only)
 AUTO_SEVERITIES = ("light", "moderate")
@@ -47,8 +47,9 @@ AUTO_SEVERITIES = ("light", "moderate")
 WIND_D_COLUMN = "wind_d"
 
 # par: [on, steady vertical wind W_d (m/s), 1 / recovery time (1/s, 0: none), dt (s), the extras column of w_d,
-#       the low-pass's coefficient dt / (tau + dt) (1: none)]
-# st:  [offset d (m, down +), this step's u (m/s), largest |d| so far (m), the low-passed gust (m/s), started]
+#       the low-pass's coefficient dt / (tau + dt) (1: none), tilt the controller's reference (1) or not (0)]
+# st:  [offset d (m, down +), this step's u (m/s), largest |d| so far (m), the low-passed gust (m/s), started,
+#       the last tilt (rad), the tilt started]
 
 
 @njit(cache=True, error_model="numpy")
@@ -70,6 +71,34 @@ def air_twist(par, st, g_ref, xi_row, w_d, out):
     out[3] += g_ref[2, 0] * u
     out[4] += g_ref[2, 1] * u
     out[5] += g_ref[2, 2] * u
+
+
+@njit(cache=True, error_model="numpy")
+def air_frame(par, st, g_ref, xi, g_out, xi_out):
+    """The reference the root's formation law is given: ``g_ref`` pitched onto the air twist ``xi``'s velocity.
+
+    The reference's body x is its velocity; riding the air it flies along ``v = xi[3:6]``, which
+    :func:`air_twist` tilted out of that axis. Handed over as it is, the law's attitude feedback
+    would hold the root's path along the old axis against the velocity demand (which only ``ka``
+    turns into a path angle). So the law is given the reference rotated about its body y by
+    ``theta = -atan2(v_z, v_x)`` (``g_out = g_ref Ry(theta)``, the position the same), and the twist
+    in that frame, ``(Ry^T omega + theta_dot e2, Ry^T v)`` (``theta_dot`` the step's finite
+    difference). Without the tilt (``par[6]`` 0) ``g_out, xi_out`` are ``g_ref, xi``.
+    """
+    th = -np.arctan2(xi[5], xi[3]) if par[6] != 0.0 else 0.0
+    if st[6] == 0.0:
+        st[5], st[6] = th, 1.0
+    thd = (th - st[5]) / par[3]
+    st[5] = th
+    c, s = np.cos(th), np.sin(th)
+    for i in range(3):  # R Ry: columns x' = c x - s z, y' = y, z' = s x + c z
+        x, y, z = g_ref[i, 0], g_ref[i, 1], g_ref[i, 2]
+        g_out[i, 0], g_out[i, 1], g_out[i, 2], g_out[i, 3] = c * x - s * z, y, s * x + c * z, g_ref[i, 3]
+    g_out[3, 0], g_out[3, 1], g_out[3, 2], g_out[3, 3] = 0.0, 0.0, 0.0, 1.0
+    for o in (0, 3):  # Ry^T (a, b, d) = (c a - s d, b, s a + c d)
+        a, b, d = xi[o], xi[o + 1], xi[o + 2]
+        xi_out[o], xi_out[o + 1], xi_out[o + 2] = c * a - s * d, b, s * a + c * d
+    xi_out[1] += thd
 
 
 @njit(cache=True, error_model="numpy")
@@ -102,16 +131,20 @@ class LeaderAir:
         rec, tau, dt = spec.leader_air_recovery_s, spec.leader_air_filter_s, float(scn.dt_s)
         self.par = np.array([1.0 if self.on else 0.0, float(scn.environment.wind_ned_mps[2]),
                              0.0 if rec is None else 1.0 / float(rec), dt,
-                             float(self.column) if self.on else -1.0, dt / (float(tau) + dt)])
-        self.st = np.zeros(5)
-        self.xi = np.zeros(6)  # the root's reference twist of the step (scratch)
+                             float(self.column) if self.on else -1.0, dt / (float(tau) + dt),
+                             1.0 if spec.leader_air_tilt else 0.0])
+        self.st = np.zeros(7)
+        # scratch: the step's reference twist (integrated), the reference and twist the root's law is given
+        self.xi, self.g_ctrl, self.xi_ctrl = np.zeros(6), np.zeros((1, 4, 4)), np.zeros(6)
 
-    def twist(self, g_ref, xi_row, extras_values, root: int):
-        """The step's reference twist (``xi_row`` itself when off)."""
+    def frame(self, g_ref, xi_row, extras_values, root: int):
+        """The step's ``(reference for the root's law (4, 4), its twist, the twist the reference is integrated
+        with)``: ``g_ref, xi_row, xi_row`` when off."""
         if not self.on:
-            return xi_row
+            return g_ref, xi_row, xi_row
         air_twist(self.par, self.st, g_ref, xi_row, float(extras_values[root, self.column]), self.xi)
-        return self.xi
+        air_frame(self.par, self.st, g_ref, self.xi, self.g_ctrl[0], self.xi_ctrl)
+        return self.g_ctrl[0], self.xi_ctrl, self.xi
 
     def advance(self) -> None:
         """After the step's reference integration: the offset (see :func:`air_advance`)."""

@@ -288,8 +288,9 @@ class _Run:
             if k >= xend:
                 xtab, xstart = xis.table_at(k), k
                 xend = xis.end
-            xk = self.air.twist(self.g_ref, xtab[k - xstart], _extra_values(state.extras), scn.dag.root)
-            out = self._control(k, g, xk, state)
+            # the root's reference and twist (riding the air: fwformation.sim.airmass) and the twist it advances by
+            g_c, xc, xk = self.air.frame(self.g_ref, xtab[k - xstart], _extra_values(state.extras), scn.dag.root)
+            out = self._control(k, g, g_c, xc, state)
             self._record(k - row0, g, out, state.extras)
             rec.rows = self.rows = k + 1
             if on_step is not None:
@@ -304,17 +305,17 @@ class _Run:
             if progress is not None and (k + 1) % 100 == 0:
                 progress(100)
 
-    def _control(self, k, g, xk, state):
+    def _control(self, k, g, g_ref, xk, state):
         """The controller's step k on the true configurations, or on what the agents know (links, sensors)."""
         rates, know = self.rates, self.know
         slot = rates.at(k) if rates is not None else None
         if know is None:
-            return self.ctrl.step(self.g_ref, xk, g, state.xi, slot)
+            return self.ctrl.step(g_ref, xk, g, state.xi, slot)
         # the controller on what the agents know; the recorded errors against the truth
         gs, views = know.before(k, g)
-        out = self.ctrl.step(self.g_ref, xk, gs, state.xi, slot, views=views)
+        out = self.ctrl.step(g_ref, xk, gs, state.xi, slot, views=views)
         reported = state.xi if state.xi is not None else (out.src if out.src is not None else out.cmd)
-        know.after(k, g, gs, self.g_ref, reported, out)
+        know.after(k, g, gs, g_ref, reported, out)
         return out
 
     def _record(self, r, g, out, ex) -> None:

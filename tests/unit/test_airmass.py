@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fwformation.geometry.lie import se3_exp
-from fwformation.sim.airmass import air_advance, air_twist
+from fwformation.sim.airmass import air_advance, air_frame, air_twist
 
 
 def _par(w_mean=0.0, recovery=None, dt=0.01, tau=0.0):
@@ -85,3 +85,38 @@ def test_a_turning_climbing_reference_keeps_its_own_motion_and_gains_the_air():
     np.testing.assert_allclose(g_air[:3, :3], g_nominal[:3, :3], atol=1e-12)
     np.testing.assert_allclose(g_air[:3, 3] - g_nominal[:3, 3], [0.0, 0.0, 10.0], atol=0.05)
     assert st[0] == pytest.approx(10.0)
+
+
+def test_the_tilted_frame_points_along_the_velocity_it_rides_at():
+    rng = np.random.default_rng(7)
+    g = se3_exp(rng.normal(size=6))
+    xi = np.array([0.01, -0.02, 0.05, 24.0, 0.3, 1.7])  # riding: a vertical part in the body axes
+    par = _par()
+    par = np.append(par, 1.0)  # tilt on
+    st, g_out, xo = np.zeros(7), np.zeros((4, 4)), np.zeros(6)
+    air_frame(par, st, g, xi, g_out, xo)
+    th = -math.atan2(1.7, 24.0)
+    Ry = np.array([[math.cos(th), 0, math.sin(th)], [0, 1, 0], [-math.sin(th), 0, math.cos(th)]])
+    np.testing.assert_allclose(g_out[:3, :3], g[:3, :3] @ Ry, atol=1e-14)
+    np.testing.assert_allclose(g_out[:3, 3], g[:3, 3], atol=0)
+    # the same world velocity, now along the frame's x (and its y part kept)
+    np.testing.assert_allclose(g_out[:3, :3] @ xo[3:], g[:3, :3] @ xi[3:], atol=1e-12)
+    np.testing.assert_allclose(xo[3:], [math.hypot(24.0, 1.7), 0.3, 0.0], atol=1e-12)
+    np.testing.assert_allclose(g_out[:3, :3] @ xo[:3], g[:3, :3] @ xi[:3], atol=1e-12)  # the first step: no tilt rate
+    # the next step's tilt rate is the finite difference, added about the frame's y
+    xi2 = xi.copy()
+    xi2[5] = 2.2
+    air_frame(par, st, g, xi2, g_out, xo)
+    th2 = -math.atan2(2.2, 24.0)
+    Ry2 = np.array([[math.cos(th2), 0, math.sin(th2)], [0, 1, 0], [-math.sin(th2), 0, math.cos(th2)]])
+    np.testing.assert_allclose(xo[:3], Ry2.T @ xi2[:3] + [0.0, (th2 - th) / par[3], 0.0], atol=1e-12)
+
+
+def test_without_the_tilt_the_frame_is_the_reference():
+    g = se3_exp(np.array([0.1, -0.2, 0.3, 5.0, 6.0, -7.0]))
+    xi = np.array([0.01, -0.02, 0.05, 24.0, 0.3, 1.7])
+    st, g_out, xo = np.zeros(7), np.zeros((4, 4)), np.zeros(6)
+    par = np.append(_par(), 0.0)
+    for _ in range(2):
+        air_frame(par, st, g, xi, g_out, xo)
+        assert np.array_equal(g_out, g) and np.array_equal(xo, xi)

@@ -40,7 +40,7 @@ from fwformation.backends.jsbsim.kernels import C_EULER, C_V, assemble_state, di
 from fwformation.formation.kernels import _integrate_one, _step
 from fwformation.sim.argtable import b1 as _b1, b2 as _b2, f1 as _f1, f2 as _f2, f3 as _f3, f4 as _f4, g4 as _g4  # noqa: F401
 from fwformation.sim.argtable import i1 as _i1, i2 as _i2, table  # noqa: F401  - the readers the generated entry calls
-from fwformation.sim.airmass import air_advance, air_twist
+from fwformation.sim.airmass import air_advance, air_frame, air_twist
 from fwformation.sim.recorder import ROWS_SLOT
 from fwformation.sim.knowledge import _KI_ACTIVE, _KI_ATT, _KI_GNSS, inner_loop_inputs, know_after, know_before
 
@@ -61,11 +61,12 @@ assert _ROWS == ROWS_SLOT  # the recorder reads the steps recorded there (Record
 @njit(cache=True, error_model="numpy")
 def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                         g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, src_ff,
-                        air_par, air_st, air_xi):
+                        air_par, air_st, air_xi, air_g, air_xc):
     """Step ``ctr[_K]``'s controller on the state ``g`` and its row; returns a LANE_ code.
     ``kt``: the links' and estimators' arrays (fwformation.sim.knowledge; inactive: none); ``src_ff`` (N, 6):
     the scratch the exact P-RTI feed-forward's reported twists go to (allocated once per run, not per step);
-    ``air_*``: the root's air-mass reference (fwformation.sim.airmass), its twist of the step in ``air_xi``."""
+    ``air_*``: the root's air-mass reference (fwformation.sim.airmass), its twist of the step in ``air_xi``, the
+    reference and twist its law is given in ``air_g`` (1, 4, 4) and ``air_xc``."""
     k = ctr[_K]
     n = g.shape[0]
     r = k - ctr[_ROW0]  # the row of the recorder's buffer
@@ -86,16 +87,18 @@ def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, 
     know = kt[0][_KI_ACTIVE] != 0
     gs = know_before(k, kt, g) if know else g
     xk = xi_ref[k - ctr[_RSTART]]
-    if air_par[0] != 0.0:
+    gr = g_ref
+    if air_par[0] != 0.0:  # the root's reference riding the air (fwformation.sim.airmass), and the law's frame of it
         air_twist(air_par, air_st, g_ref[0], xk, ex[ctr[_ROOT], int(air_par[4])], air_xi)
-        xk = air_xi
-    bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], g_ref, xk, gs, src,
+        air_frame(air_par, air_st, g_ref[0], air_xi, air_g[0], air_xc)
+        gr, xk = air_g, air_xc
+    bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], gr, xk, gs, src,
                 cmd, craw, active, pe, ae, R_bar, kt[4], kt[7], kt[10])
     if bad >= 0:
         ctr[_WHO] = bad
         return LANE_INFEASIBLE
     if know:
-        know_after(k, kt, g, gs, g_ref, src, cmd, R_bar, pe, ae)
+        know_after(k, kt, g, gs, gr, src, cmd, R_bar, pe, ae)
     for i in range(n):
         for a in range(3):
             for b in range(3):
@@ -174,7 +177,7 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
           gains, lims, trims, integ, surf, cmd_f, flown, origin_ecef, ecef_to_ned, g_m, xi_m, ex_m, g_virtual,
           order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae, g_ref, xi_ref, rates, g, xi, ex,
           g_all, cmd_all, act_all, pe_all, ae_all, ex_all, atm_par, atm_lo, atm_hi, wptr_wind, wind_fps, tw_ptr,
-          wind_rec, kt, raw_m, Rp_m, tmp44, src_ff, air_par, air_st, air_xi):
+          wind_rec, kt, raw_m, Rp_m, tmp44, src_ff, air_par, air_st, air_xi, air_g, air_xc):
     """After the FDMs' ``run()``: see the module docstring. Returns a LANE_ code."""
     h, tau, dt = fpar[0], fpar[1], fpar[2]
     more = ctr[_S] + 1 < ctr[_KSUB]
@@ -216,7 +219,7 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
     code = _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                        cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                        g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m,
-                       src_ff, air_par, air_st, air_xi)
+                       src_ff, air_par, air_st, air_xi, air_g, air_xc)
     return LANE_ROW if code == LANE_OK else code
 
 
@@ -224,11 +227,11 @@ def _tick(ctr, fpar, get_fn, set_fn, rptr, wptr, raw, cols, cols_state, v_prev, 
 def _begin_step(ctr, fpar, set_fn, wptr, raw, cols, a_est, R_path, gains, lims, trims, integ, surf,
                 cmd_f, flown, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                 g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt, raw_m, Rp_m, src_ff,
-                air_par, air_st, air_xi):
+                air_par, air_st, air_xi, air_g, air_xc):
     """Controller and row of step ``ctr[_K]``, then the first FDM step's inner loop and write."""
     code = _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, cmd, active, pe, ae,
                                g_ref, xi_ref, rates, g, xi, ex, g_all, cmd_all, act_all, pe_all, ae_all, ex_all, kt,
-                               src_ff, air_par, air_st, air_xi)
+                               src_ff, air_par, air_st, air_xi, air_g, air_xc)
     if code != LANE_OK:
         return code
     _flown_commands(cmd, flown, cmd_f)
@@ -272,7 +275,7 @@ ARGS = (
     # feed-forward's reported twists (N, 6)
     ("tmp44", "f2"), ("src_ff", "f2"),
     # the root's air-mass reference (fwformation.sim.airmass): parameters, state, the step's twist
-    ("air_par", "f1"), ("air_st", "f1"), ("air_xi", "f1"),
+    ("air_par", "f1"), ("air_st", "f1"), ("air_xi", "f1"), ("air_g", "f3"), ("air_xc", "f1"),
 )
 _DTYPES = {"i": np.int64, "f": np.float64, "b": np.bool_, "g": np.float32}
 _LETTER = {np.dtype(v): k for k, v in _DTYPES.items()}
@@ -465,8 +468,9 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
         kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path),
         tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)),
-        air_par=air.par if air is not None else np.zeros(6), air_st=air.st if air is not None else np.zeros(5),
-        air_xi=air.xi if air is not None else np.zeros(6))
+        air_par=air.par if air is not None else np.zeros(7), air_st=air.st if air is not None else np.zeros(7),
+        air_xi=air.xi if air is not None else np.zeros(6), air_g=air.g_ctrl if air is not None else np.zeros((1, 4, 4)),
+        air_xc=air.xi_ctrl if air is not None else np.zeros(6))
     tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
     addr = int(tab.ctypes.data)
     entry = _entry
