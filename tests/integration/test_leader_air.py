@@ -86,6 +86,7 @@ def test_cli_reports_the_offset_in_the_summary(capsys, tmp_path):
     ("leader_air: sideways", "backend.leader_air"),
     ("leader_air_recovery_s: -4", "backend.leader_air_recovery_s"),
     ("leader_air_filter_s: fast", "backend.leader_air_filter_s"),
+    ("leader_air_tilt: 1", "backend.leader_air_tilt"),
 ])
 def test_bad_leader_air_exits_2_with_the_key_path(capsys, tmp_path, keys, path):
     code, _, err = run_cli(capsys, "check", write(tmp_path, _with(THREE, keys)))
@@ -117,3 +118,16 @@ def test_when_the_reference_rides(tmp_path, env, keys, on):
     assert LeaderAir(scn, ("body_roll", "wind_d"), False).on is on
     assert LeaderAir(scn, ("body_roll",), False).on is False  # a backend that reports no wind
     assert LeaderAir(scn, ("wind_d",), True).on is False  # a virtual root
+
+
+@pytest.mark.parametrize("keys", ["leader_air: vertical", "leader_air: vertical, leader_air_tilt: true"])
+def test_lane_and_generic_loop_ride_the_same_air_bit_for_bit(tmp_path, keys):
+    scn = load_scenario(write(tmp_path, _with(ROUGH.replace("duration: 12.0", "duration: 2.0"), keys)))
+    generic = sim.simulate(scn, JSBSimBackend(), lane=False)
+    backend = JSBSimBackend()
+    laned = sim.simulate(scn, backend)
+    assert getattr(backend, "lane_times", None), "the lane was not taken"
+    assert generic.status == laned.status == "ok"
+    assert generic.info["leader_air"] == laned.info["leader_air"] and laned.info["leader_air"]["max_abs_offset_m"] > 0
+    for name in ("g", "cmd", "pos_err_m", "att_err_rad"):
+        assert np.array_equal(getattr(generic, name), getattr(laned, name)), name
