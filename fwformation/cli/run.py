@@ -247,6 +247,10 @@ class _Run:
                 cells = [_cell(m["pos_err_rms_m"], ".4g"), _cell(m["pos_err_final_m"], ".3g"),
                          _cell(m["att_err_final_deg"], ".3g"), _cell(m["time_to_1m_s"], ".2f"), _cell(m["saturated_frac"], ".3f")]
                 _say(f"  {aid:<8}{cells[0]:>11}{cells[1]:>11}{cells[2]:>15}{cells[3]:>9}{cells[4]:>7}")
+            air = entry.get("leader_air")
+            if air:  # the root's errors are against a reference that moved: say by how much
+                _say(f"  the leader's reference rode the air (backend.leader_air): {-air['offset_d_m']:+.2f} m in height "
+                     f"at the end, {air['max_abs_offset_m']:.2f} m at most; the root's errors are against it")
         if "comparison" in s:
             rows = s["comparison"]["followers"]
             ratios = [r["rms_ratio_jsbsim_over_kinematic"] for r in rows.values() if r["rms_ratio_jsbsim_over_kinematic"] is not None]

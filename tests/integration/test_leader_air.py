@@ -74,11 +74,13 @@ def test_calm_air_has_nothing_to_ride(tmp_path):
 def test_cli_reports_the_offset_in_the_summary(capsys, tmp_path):
     text = _with(ROUGH.replace("duration: 12.0", "duration: 3.0"), "leader_air: vertical")
     out = tmp_path / "out"
-    code, _, err = run_cli(capsys, "run", write(tmp_path, text), "--backend", "jsbsim", "--out", out)
+    code, stdout, err = run_cli(capsys, "run", write(tmp_path, text), "--backend", "jsbsim", "--out", out)
     assert code == 0, err
     entry = json.loads((out / "summary.json").read_text())["backends"]["jsbsim"]
     assert entry["leader_air"]["mode"] == "vertical"
     assert entry["leader_air"]["max_abs_offset_m"] >= abs(entry["leader_air"]["offset_d_m"]) > 0.0
+    said = next(ln for ln in stdout.splitlines() if "the leader's reference rode the air" in ln)
+    assert f"{-entry['leader_air']['offset_d_m']:+.2f} m in height" in said
 
 
 @pytest.mark.parametrize("keys, path", [
