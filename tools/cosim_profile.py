@@ -72,63 +72,57 @@ def _rep_fault(r, raw, cols, alpha_stall, overspeed):
     return s
 
 
-_TMP44, _SRCFF = L._SLOT_OF["tmp44"], L._SLOT_OF["src_ff"]
-_AIRP, _AIRS, _AIRX = L._SLOT_OF["air_par"], L._SLOT_OF["air_st"], L._SLOT_OF["air_xi"]
-_AIRG, _AIRC = L._SLOT_OF["air_g"], L._SLOT_OF["air_xc"]
-O = L._OFFS  # where each argument starts in the table
+def _read(names) -> str:
+    """The source that reads the lane's arguments ``names`` from its table ``t``, by name, as the lane's entry
+    point does (fwformation.backends.jsbsim.lane._unpack): a kernel's new parameter cannot shift them."""
+    return ", ".join(L._unpack(n) for n in names)
 
 
-@njit(cache=False)
+def _params(fn, rename=None) -> list:
+    rename = rename or {}
+    return [rename.get(p, p) for p in L._params(fn)]
+
+
+_ns = {k: getattr(L, k) for k in ("_f1", "_f2", "_f3", "_f4", "_g4", "_i1", "_i2", "_b1", "_b2", "_table", "_K", "_ROWS",
+                                   "_assemble", "_control_and_record")}
+_ns["inner_loop"], _ns["wind_update"] = K.inner_loop, atm.wind_update
+_SRC = f"""
 def _t_inner(r, addr):
-    t = L._table(addr)
-    raw, cols, a_est, R_path, cmd_f = L._f2(t, O[6]), L._i1(t, O[7]), L._f2(t, O[10]), L._f3(t, O[11]), L._f2(t, O[19])
-    gains, lims, trims, integ = L._f2(t, O[14]), L._f2(t, O[15]), L._f2(t, O[16]), L._f2(t, O[17])
-    surf, fpar = L._f2(t, O[18]), L._f1(t, O[1])
+    t = _table(addr)
+    raw, cols, a_est, R_path, cmd_f = {_read(["raw", "cols", "a_est", "R_path", "cmd_f"])}
+    gains, lims, trims, integ, surf, fpar = {_read(["gains", "lims", "trims", "integ", "surf", "fpar"])}
     for _ in range(r):
-        K.inner_loop(raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, fpar[0], surf)
+        inner_loop(raw, cols, a_est, R_path, cmd_f, gains, lims, trims, integ, fpar[0], surf)
 
 
-@njit(cache=False)
 def _t_assemble(r, addr):
-    t = L._table(addr)
+    t = _table(addr)
     for _ in range(r):
-        L._assemble(L._i1(t, O[0]), L._f1(t, O[1]), L._i1(t, O[20]), L._f2(t, O[6]), L._i1(t, O[8]), L._f3(t, O[11]),
-                    L._f2(t, O[10]),
-                    L._f2(t, O[35]), L._f2(t, O[19]), L._f2(t, O[18]), L._f1(t, O[21]), L._f2(t, O[22]), L._f3(t, O[23]), L._f2(t, O[24]),
-                    L._f2(t, O[25]), L._f2(t, O[26]), L._f3(t, O[42]), L._f2(t, O[43]), L._f2(t, O[44]), L._f2(t, O[57]), L._f2(t, O[_TMP44]))
+        _assemble({_read(_params(L._assemble, {"out": "tmp44"}))})
 
 
-_ns = {k: getattr(L, k) for k in ("_f1", "_f2", "_f3", "_f4", "_g4", "_i1", "_i2", "_b1", "_b2")}
-exec(f"def _kt(t):\n    return {L._unpack('kt')}\n", _ns)  # the knowledge tuple from the table, as the lane's entry makes it
-_kt = njit(cache=False)(_ns["_kt"])
-
-
-@njit(cache=False)
 def _t_control(r, addr):
-    t = L._table(addr)
-    ctr = L._i1(t, O[0])
-    k0, rows0 = ctr[L._K], ctr[L._ROWS]
+    t = _table(addr)
+    ctr = {L._unpack("ctr")}
+    k0, rows0 = ctr[_K], ctr[_ROWS]
     s = 0
     for _ in range(r):
-        ctr[L._K] = k0
-        s += L._control_and_record(ctr, L._f1(t, O[1]), L._i1(t, O[27]), L._i2(t, O[28]), L._f2(t, O[29]), L._i1(t, O[30]),
-                                   L._f1(t, O[31]), L._f3(t, O[32]), L._f3(t, O[33]), L._f2(t, O[34]), L._f2(t, O[35]), L._b1(t, O[36]),
-                                   L._f1(t, O[37]), L._f1(t, O[38]), L._f3(t, O[39]), L._f2(t, O[40]), L._f3(t, O[41]), L._f3(t, O[42]),
-                                   L._f2(t, O[43]), L._f2(t, O[44]), L._f4(t, O[45]), L._f3(t, O[46]), L._b2(t, O[47]), L._f2(t, O[48]),
-                                   L._f2(t, O[49]), L._f3(t, O[50]), _kt(t), L._f2(t, O[_SRCFF]),
-                                   L._f1(t, O[_AIRP]), L._f1(t, O[_AIRS]), L._f1(t, O[_AIRX]), L._f3(t, O[_AIRG]),
-                                   L._f1(t, O[_AIRC]))
-    ctr[L._K], ctr[L._ROWS] = k0, rows0
+        ctr[_K] = k0
+        s += _control_and_record({_read(_params(L._control_and_record))})
+    ctr[_K], ctr[_ROWS] = k0, rows0
     return s
 
 
-@njit(cache=False)
 def _t_wind(r, addr):
-    t = L._table(addr)
-    raw, cs = L._f2(t, O[6]), L._i1(t, O[8])
+    t = _table(addr)
+    raw, cs, par, lo, hi, origin, to_ned, out = {_read(["raw", "cols_state", "atm_par", "atm_lo", "atm_hi", "origin_ecef",
+                                                      "ecef_to_ned", "wind_fps"])}
     for q in range(r):
-        atm.wind_update(L._f1(t, O[51]), L._g4(t, O[52]), L._g4(t, O[53]), raw, cs[0], cs[1], cs[2], L._f1(t, O[21]),
-                        L._f2(t, O[22]), 1.0 + q * 1e-6, L._f2(t, O[55]))
+        wind_update(par, lo, hi, raw, cs[0], cs[1], cs[2], origin, to_ned, 1.0 + q * 1e-6, out)
+"""
+exec(_SRC, _ns)  # compiled below; the lane's entry point is generated the same way
+_t_inner, _t_assemble, _t_control, _t_wind = (njit(cache=False)(_ns[f]) for f in ("_t_inner", "_t_assemble", "_t_control",
+                                                                                  "_t_wind"))
 
 
 _SNAPSHOT = []
