@@ -117,6 +117,8 @@ def main(argv=None) -> int:
     ap.add_argument("--backend-set", metavar="JSON", help="for experiments: keys set in every run's backend section")
     ap.add_argument("--cases", help="for experiments: only these cases, '|'-separated labels (e.g. 'severe, coherent')")
     args = ap.parse_args(argv)
+    if (args.backend_set or args.cases) and args.markdown:
+        raise SystemExit("--backend-set and --cases are for experiments: no --markdown (the docs' table) with them")
     if args.backend_set:
         BACKEND_SET.update(json.loads(args.backend_set))
     alts = [100.0] if args.quick else [float(a) for a in args.altitudes.split(",")]

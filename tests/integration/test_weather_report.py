@@ -33,3 +33,10 @@ def test_the_crosswind_case_is_one_check_calls_infeasible(wr):
     assert wr.envelope_verdict(wr.scenario(100.0, 120.0, {}, 0)) == "feasible"
     # the turbulent cases are judged on their mean wind, as `check` does: calm mean wind, feasible
     assert wr.envelope_verdict(wr.scenario(600.0, 120.0, {c[0]: c[1] for c in wr.CASES}["moderate, coherent"], 0)) == "feasible"
+
+
+@pytest.mark.parametrize("argv", [["--markdown", "--cases", "calm"], ["--markdown", "--backend-set", '{"leader_air": "none"}']])
+def test_experiment_options_cannot_print_the_docs_table(wr, argv):
+    with pytest.raises(SystemExit, match="for experiments"):
+        wr.main(argv)
+    assert not wr.BACKEND_SET  # refused before anything was set
