@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import uuid
 
 log = logging.getLogger(__name__)
 
@@ -35,23 +36,46 @@ KERNEL_FILES = tuple(os.path.join(_HERE, *f.split("/")) for f in (
 
 
 def kernel_stamp() -> str:
-    """A hash of every kernel module's source (recomputed when a file's size or mtime changes)."""
+    """A hash of every kernel module's source, as this process first saw it.
+
+    The stamp is taken when a kernel is decorated, at its module's import, and the modules import
+    lazily (the fast lane only when a run takes it), so a process can hold one file's old code
+    while another's import hashes the files on disk. Should a kernel file change under a running
+    process (an edit, a checkout or a reinstall during a long sweep), what it compiles from then on
+    may mix old and new code: it gets a stamp of its own (:func:`_changed_stamp`), which no other
+    process's cache matches, instead of the new files' hash, under which a later process would load
+    that mixture as fresh.
+    """
     h = hashlib.sha256()
     for path in KERNEL_FILES:
         st = os.stat(path)
-        h.update(_file_hash(path, st.st_mtime_ns, st.st_size))
+        key = (st.st_mtime_ns, st.st_size)
+        seen = _first_seen.get(path)
+        if seen is None:
+            seen = _first_seen[path] = (key, _file_hash(path))
+        elif seen[0] != key:
+            return _changed_stamp(path)
+        h.update(seen[1])
     return h.hexdigest()
 
 
-_hashes: dict = {}
+#: each kernel file as this process first saw it: path -> ((mtime_ns, size), sha256 of its bytes)
+_first_seen: dict = {}
+_changed: list = []
 
 
-def _file_hash(path, mtime_ns, size) -> bytes:
-    key = (path, mtime_ns, size)
-    if key not in _hashes:
-        with open(path, "rb") as fh:
-            _hashes[key] = hashlib.sha256(fh.read()).digest()
-    return _hashes[key]
+def _file_hash(path) -> bytes:
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).digest()
+
+
+def _changed_stamp(path) -> str:
+    """This process's own stamp once a kernel file changed under it (logged once)."""
+    if not _changed:
+        log.warning("%s changed while this process runs: the kernels it compiles from now on are not cached "
+                    "for other processes", path)
+        _changed.append(f"changed-under-process:{os.getpid()}:{uuid.uuid4().hex}")
+    return _changed[0]
 
 
 def _install() -> bool:
