@@ -111,6 +111,10 @@ SCHEMA: dict = {
         "climb_reserve": Key("number", None, 0.0, 0.9, "the fraction of the full-power climb and idle descent the "
                              "DAG's root keeps out of its path-angle limits for its followers; an agent by its height "
                              "in the DAG over the DAG's height (a leaf none)"),
+        "slip_max": Key("number", None, 0.0, 0.5, "rad, the sideslip the loop commands for its drag at the end of "
+                        "slip_span below idle (a forward slip; 0: none)"),
+        "slip_span": Key("number", None, 1e-3, 2.0, "throttle, how far below idle the command reaches slip_max (the "
+                         "throttle whose thrust equals that sideslip's drag)"),
     },
     "autopilot": {
         "bank_kp": _gain(3.0, "1/s, bank angle -> roll rate"),

@@ -509,3 +509,58 @@ def test_the_climb_reserve_narrows_a_parents_path_angle_limit(reserve):
     gdot = gg["climb_k"] * ((1.0 - reserve) * climb / 24.0 - s) / c
     assert n_cmd(1.0) == pytest.approx(c + 24.0 * gdot / G, abs=1e-9)
     assert n_cmd(0.0) == pytest.approx(c, abs=1e-9)  # within its own limit: the path holds
+
+
+# ----------------------------------------------------------------- the forward slip below idle
+def _free_throttle(v_cmd):
+    """The throttle the loop asks for before its clip, seen by shifting the trim throttle by ``c`` until the command is
+    inside the stops (it is affine in the trim throttle, which nothing else reads without a reserve): one step from
+    a fresh state."""
+    for c in np.arange(-1.0, 6.0, 0.25):
+        o = _step(np.zeros(N_INTEG), g=_gains(acc_ki=0.0), lm=_lims(thr_offset=TRIMS[3] + c), v_cmd=v_cmd)
+        if 0.0 < o[3] < 1.0:
+            return o[3] - c
+    raise AssertionError("no shift of the trim throttle brings the command inside its stops")
+
+
+@pytest.mark.parametrize("dv", [0.3, 1.0, 2.0, 6.0])
+def test_below_idle_the_command_continues_as_a_sideslip_for_its_drag(dv):
+    """The rudder differs from the loop without the slip by ``beta_kp s_q slip``, ``slip = slip_max
+    clip((thr_lo - thr_free) / slip_span, 0, 1)``: the throttle's range continued below idle."""
+    slip_max, span = 0.2, 0.3
+    thr_free = _free_throttle(24.0 - dv)
+    gg = energy_gains(AF.data)
+    on = _step(np.zeros(N_INTEG), g=_gains(acc_ki=0.0, slip_max=slip_max, slip_span=span), v_cmd=24.0 - dv)
+    off = _step(np.zeros(N_INTEG), g=_gains(acc_ki=0.0), v_cmd=24.0 - dv)
+    s_q = min(max(gg["qbar_ref"] / (0.5 * isa_density(0.0) * 24.0 ** 2), gg["sched_lo"]), gg["sched_hi"])
+    slip = slip_max * min(max((0.0 - thr_free) / span, 0.0), 1.0)
+    assert on[2] - off[2] == pytest.approx(gg["beta_kp"] * s_q * slip, rel=1e-9, abs=1e-12)
+    assert np.array_equal(np.delete(on, 2), np.delete(off, 2))  # the rest of the step is the same
+    if thr_free >= 0.0:
+        assert on[2] == off[2]
+
+
+def test_within_the_slip_range_the_energy_integrator_runs_and_beyond_it_stops():
+    """Anti-windup at the continued range's end: a small excess (within ``slip_span`` below idle) is no saturation,
+    the energy integrator integrates and no conflict builds; without the slip it is held at idle from the start."""
+    dv = 0.5
+    assert -0.3 < _free_throttle(24.0 - dv) < 0.0
+    st_on, st_off = np.zeros(N_INTEG), np.zeros(N_INTEG)
+    for _ in range(30):
+        _step(st_on, g=_gains(acc_ki=0.0, slip_max=0.2, slip_span=0.3), v_cmd=24.0 - dv)
+        _step(st_off, g=_gains(acc_ki=0.0), v_cmd=24.0 - dv)
+    assert st_on[SI["i_E"]] < 0.0 and st_on[SI["thr_saturated"]] == 0.0
+    a = 0.01 / (1.0 + 0.01)  # the saturation's 1 s low-pass: held at idle for all 30 steps
+    assert st_off[SI["i_E"]] == 0.0 and st_off[SI["thr_saturated"]] == pytest.approx(-(1.0 - (1.0 - a) ** 30), rel=1e-9)
+    st = np.zeros(N_INTEG)
+    for _ in range(100):  # far beyond the range: saturated again
+        _step(st, g=_gains(acc_ki=0.0, slip_max=0.2, slip_span=0.3), v_cmd=24.0 - 6.0)
+    assert st[SI["i_E"]] == 0.0 and st[SI["thr_saturated"]] < -0.5
+
+
+def test_below_the_airspeed_floor_there_is_no_slip():
+    lim = energy_limits(AF.limits, AF.data)
+    va = lim["va_floor"] - 0.5
+    on = _step(np.zeros(N_INTEG), g=_gains(slip_max=0.2), V=va, va=va, v_cmd=va - 8.0)
+    off = _step(np.zeros(N_INTEG), g=_gains(), V=va, va=va, v_cmd=va - 8.0)
+    assert np.array_equal(on, off)

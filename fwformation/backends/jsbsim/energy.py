@@ -123,7 +123,7 @@ GAINS = ("bank_kp", "bank_ff", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd",
          "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max", "alpha_kp",
          "v_bw", "vdot_max", "te_ff", "te_kp", "te_ki", "te_climb_lead", "w_speed", "dist_k", "climb_k", "us_k",
          "qbar_ref", "sched_lo", "sched_hi", "v_ff", "wind_ff", "air_ff", "elev_ff", "w_conflict", "w_edge",
-         "power_reserve", "parent_priority", "climb_reserve")
+         "power_reserve", "parent_priority", "climb_reserve", "slip_max", "slip_span")
 #: the limits, in the order of a ``lims`` row: rad, g, rad, rad, m/s, m/s, then the climb, descent, trim-throttle
 #: and trim-elevator tables over airspeed (m/s; m/s, m/s, throttle, elevator norm) and the offsets of the last two
 LIMITS = ("max_bank", "max_n", "alpha_max", "alpha_min", "va_floor", "va_ceiling",
@@ -142,7 +142,7 @@ N_INTEG = len(INTEG)
 DEFAULTS = {"bank_ff": 1.0, "te_climb_lead": 0.0, "w_speed": 0.0, "dist_k": 0.15, "climb_k": 2.0, "us_k": 1.0,
             "vdot_max": 3.0, "alpha_kp": 5.0, "sched_lo": 0.25, "sched_hi": 4.0, "acc_ki": 0.2, "acc_i_max": 2.0,
             "v_ff": 1.0, "wind_ff": 0.0, "air_ff": 1.0, "elev_ff": 1.0, "w_conflict": 1.0, "w_edge": 1.0,
-            "power_reserve": 0.0, "parent_priority": 0.0, "climb_reserve": 0.0}
+            "power_reserve": 0.0, "parent_priority": 0.0, "climb_reserve": 0.0, "slip_max": 0.0, "slip_span": 0.3}
 #: shared with the ``path`` loop's ``autopilot:`` section when ``energy:`` does not give them
 FROM_PATH = ("bank_kp", "p_kp", "p_ki", "p_max", "beta_kp", "r_kd", "n_kp", "n_ki", "q_kd", "acc_ki", "acc_i_max")
 
@@ -362,7 +362,12 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     thr_hi = 1.0 - reserve * (1.0 - tt)
     thr_lo = reserve * tt
     thr = _clip(thr_free, thr_lo, thr_hi)
-    thr_sat = (thr_free > thr_hi and e_err > 0) or (thr_free < thr_lo and e_err < 0)
+    # the drag of a sideslip below idle (``slip_max`` > 0): the throttle's range continued by ``slip_span`` of
+    # commanded sideslip, as a forward slip loses height without gaining speed (an airbrake on a negative throttle)
+    slip_max, slip_span = g[j, 35], max(g[j, 36], 1e-3)
+    lo_ext = thr_lo - (slip_span if (slip_max > 0.0 and not under) else 0.0)
+    slip = slip_max * _clip((thr_lo - thr_free) / slip_span, 0.0, 1.0) if lo_ext < thr_lo else 0.0
+    thr_sat = (thr_free > thr_hi and e_err > 0) or (thr_free < lo_ext and e_err < 0)
     if not thr_sat:
         st[j, 2] += e_err * dt
     # --- pitch on the energy distribution; airspeed priority on a conflict: below the floor, or while the
@@ -428,7 +433,7 @@ def energy_step(g, lm, tr, st, j, vx, vy, vz, va, h_m, ph, th, ps, p, q, r, alph
     ele_ff = elev_ff * (_table(lm, j, 7 + 6 * N_TABLE, va) + lm[j, 7 + 8 * N_TABLE])
     ele, st[j, 1], _s = _pi_scaled(-n_err, st[j, 1], n_kp, n_ki, s_q, dt, -1.0 - tr[j, 1], 1.0 - tr[j, 1],
                                 q_kd * s_v * (q - q_ref) + ele_ff)
-    rud = _clip(-beta_kp * s_q * beta + r_kd * s_v * (r - r_ref), -1.0 - tr[j, 2], 1.0 - tr[j, 2])
+    rud = _clip(-beta_kp * s_q * (beta - slip) + r_kd * s_v * (r - r_ref), -1.0 - tr[j, 2], 1.0 - tr[j, 2])
     # --- the normal-acceleration integral: what the loops leave (frozen while a limit clips the command)
     if not (n_limited or bank_limited or path_limited or under):
         ad = vdot
