@@ -4,7 +4,8 @@
 # identified: trims 20-45 m/s, mass 438.7 kg, design speed 29.8 m/s;
 #   thrust 1156.3 N per unit throttle, lag (63 %) 1.02 s; roll mode 0.09 s, 1.13 rad/s per aileron;
 #   short period 5.61 rad/s, damping 0.99, -0.83 g per elevator; yaw -0.82 rad/s and 0.47 rad per rudder
-# check flight (3 aircraft, level turn, 30 s): worst follower 0.062 m RMS over the second half
+#   drag due to sideslip (rudder 0.1, 0.2, 0.3, 0.5): +125 N at 0.074 rad, +247 N at 0.147 rad, +366 N at 0.218 rad, +1134 N at 0.355 rad
+# check flight (3 aircraft, level turn, 30 s): worst follower 0.061 m RMS over the second half
 model: J3Cub
 stock: true
 engine_start: true
@@ -43,7 +44,7 @@ autopilot: {bank_kp: 3.2, p_max: 0.564, p_kp: 0.6383, p_ki: 7.093, n_kp: 0.5989,
   r_kd: 0.3652, acc_ki: 0.2, acc_i_max: 2.0, thr_kp: 0.5952, thr_ki: 0.04464, thr_climb_ff: 3.721, thr_kd: 0.3794, rate_p_kp: 0.6383,
   rate_p_ki: 7.093, rate_q_kp: 1.819, rate_q_ki: 10.2, rate_r_kp: 0.3652, rate_r_ki: 0.1826}
 energy: {schedule_airspeed_mps: 29.77, airspeed_margin_mps: 1.0, te_ff: 3.721, v_bw: 0.7843, te_kp: 3.721, te_ki: 0.5581,
-  acc_ki: 0.6, alpha_kp: 10.42}
+  acc_ki: 0.6, alpha_kp: 10.42, slip_max: 0.25, slip_span: 0.4701}
 trims:
 - {airspeed_mps: 20.0, alpha_rad: 0.0712, pitch_trim_norm: -0.4559, throttle: 0.526}
 - {airspeed_mps: 22.5, alpha_rad: 0.0416, pitch_trim_norm: -0.2299, throttle: 0.5046}

@@ -4,6 +4,7 @@
 # identified: trims 25-67.5 m/s, mass 852.8 kg, design speed 41.5 m/s;
 #   thrust 3671.3 N per unit throttle, lag (63 %) 1.49 s; roll mode 0.16 s, 0.84 rad/s per aileron;
 #   short period 5.79 rad/s, damping 0.64, -1.92 g per elevator; yaw -0.33 rad/s and 0.17 rad per rudder
+#   drag due to sideslip (rudder 0.1, 0.2, 0.3, 0.5): +82 N at 0.029 rad, +166 N at 0.057 rad, +251 N at 0.086 rad, +424 N at 0.142 rad
 # check flight (3 aircraft, level turn, 30 s): worst follower 0.082 m RMS over the second half
 model: c172p
 stock: true
@@ -43,7 +44,7 @@ autopilot: {bank_kp: 2.5, p_max: 0.4176, p_kp: 1.197, p_ki: 7.484, n_kp: 0.2609,
   r_kd: 0.9048, acc_ki: 0.2, acc_i_max: 2.0, thr_kp: 0.2494, thr_ki: 0.01871, thr_climb_ff: 2.278, thr_kd: 0.2323, rate_p_kp: 1.197,
   rate_p_ki: 7.484, rate_q_kp: 1.105, rate_q_ki: 6.397, rate_r_kp: 0.9048, rate_r_ki: 0.4524}
 energy: {schedule_airspeed_mps: 41.55, airspeed_margin_mps: 1.0, te_ff: 2.278, v_bw: 0.5369, te_kp: 2.278, te_ki: 0.3417,
-  acc_ki: 0.6, alpha_kp: 9.545}
+  acc_ki: 0.6, alpha_kp: 9.545, slip_max: 0.1423, slip_span: 0.1156}
 trims:
 - {airspeed_mps: 25.0, alpha_rad: 0.2525, pitch_trim_norm: -0.3373, throttle: 0.7337}
 - {airspeed_mps: 27.5, alpha_rad: 0.1836, pitch_trim_norm: -0.2464, throttle: 0.6764}

@@ -4,6 +4,7 @@
 # identified: trims 30-67.5 m/s, mass 1105.0 kg, design speed 42.5 m/s;
 #   thrust 4784.5 N per unit throttle, lag (63 %) 1.53 s; roll mode 0.20 s, 0.88 rad/s per aileron;
 #   short period 5.25 rad/s, damping 0.57, -1.73 g per elevator; yaw -0.24 rad/s and 0.12 rad per rudder
+#   drag due to sideslip (rudder 0.1, 0.2, 0.3, 0.5): +63 N at 0.021 rad, +127 N at 0.042 rad, +193 N at 0.062 rad, +329 N at 0.104 rad
 # check flight (3 aircraft, level turn, 30 s): worst follower 0.065 m RMS over the second half
 model: c172r
 stock: true
@@ -43,7 +44,7 @@ autopilot: {bank_kp: 2.0, p_max: 0.438, p_kp: 1.142, p_ki: 5.708, n_kp: 0.2897, 
   r_kd: 1.248, acc_ki: 0.2, acc_i_max: 2.0, thr_kp: 0.2415, thr_ki: 0.01811, thr_climb_ff: 2.265, thr_kd: 0.2309, rate_p_kp: 1.142,
   rate_p_ki: 5.708, rate_q_kp: 1.255, rate_q_ki: 6.585, rate_r_kp: 1.248, rate_r_ki: 0.6241}
 energy: {schedule_airspeed_mps: 42.48, airspeed_margin_mps: 1.0, te_ff: 2.265, v_bw: 0.5229, te_kp: 2.265, te_ki: 0.3397,
-  acc_ki: 0.6, alpha_kp: 7.984}
+  acc_ki: 0.6, alpha_kp: 7.984, slip_max: 0.1036, slip_span: 0.06879}
 trims:
 - {airspeed_mps: 30.0, alpha_rad: 0.2186, pitch_trim_norm: -0.4085, throttle: 0.7862}
 - {airspeed_mps: 32.5, alpha_rad: 0.1603, pitch_trim_norm: -0.2297, throttle: 0.7505}

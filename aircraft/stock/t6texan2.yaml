@@ -4,7 +4,8 @@
 # identified: trims 47.5-115 m/s, mass 2721.6 kg, design speed 71.2 m/s;
 #   thrust 12410.6 N per unit throttle, lag (63 %) 0.09 s; roll mode 0.32 s, 1.93 rad/s per aileron;
 #   short period 3.92 rad/s, damping 0.38, -2.80 g per elevator; yaw -0.55 rad/s and 0.20 rad per rudder
-# check flight (3 aircraft, level turn, 30 s): worst follower 0.062 m RMS over the second half
+#   drag due to sideslip (rudder 0.1, 0.2, 0.3, 0.5): +517 N at 0.045 rad, +1061 N at 0.090 rad, +1632 N at 0.134 rad, +2869 N at 0.223 rad
+# check flight (3 aircraft, level turn, 30 s): worst follower 0.045 m RMS over the second half
 model: t6texan2
 stock: true
 engine_start: true
@@ -43,7 +44,7 @@ autopilot: {bank_kp: 1.5, p_max: 0.9633, p_kp: 0.519, p_ki: 1.622, n_kp: 0.1787,
   r_kd: 0.5441, acc_ki: 0.2, acc_i_max: 2.0, thr_kp: 0.6579, thr_ki: 0.04934, thr_climb_ff: 2.151, thr_kd: 0.2193, rate_p_kp: 0.519,
   rate_p_ki: 1.622, rate_q_kp: 1.297, rate_q_ki: 5.089, rate_r_kp: 0.5441, rate_r_ki: 0.272}
 energy: {schedule_airspeed_mps: 71.17, airspeed_margin_mps: 1.0, te_ff: 2.151, v_bw: 1.5, te_kp: 2.151, te_ki: 0.3226, acc_ki: 0.6,
-  alpha_kp: 9.532}
+  alpha_kp: 9.532, slip_max: 0.2232, slip_span: 0.2312}
 trims:
 - {airspeed_mps: 47.5, alpha_rad: 0.203, pitch_trim_norm: -0.5712, throttle: 0.6254}
 - {airspeed_mps: 50.0, alpha_rad: 0.1662, pitch_trim_norm: -0.4544, throttle: 0.6076}

@@ -65,6 +65,36 @@ def test_identified_engine_lag_predicts_a_throttle_cut():
     assert t63 == pytest.approx(eng["t63_s"], rel=0.25)
 
 
+def test_identified_slip_drag_is_the_models_drag_due_to_sideslip():
+    """JSBSim's J3Cub.xml gives the drag due to sideslip as ``qbar S CD_beta(beta)``, its table linear from 0 to
+    0.05 at |beta| = 0.26 rad: the identified drag over ``qbar S`` follows it (alpha moves a little in the slip)."""
+    sl = identify.slip_drag(CUB, 28.0, rudders=(0.1, 0.2))
+    fdm, _tp = identify._trimmed(CUB, 28.0)
+    qs = fdm["aero/qbar-psf"] * fdm["metrics/Sw-sqft"] * identify.LBF  # N per unit coefficient
+    for b, d in zip(sl["beta_rad"], sl["drag_N"]):
+        assert 0.03 < b < 0.2
+        assert d / qs == pytest.approx(0.05 * b / 0.26, rel=0.1)
+
+
+@pytest.mark.parametrize("betas, drags, want", [
+    # drag linear in sideslip (2000 N/rad): the cap of 0.25 rad binds, its drag 500 N over 1000 N per throttle
+    ([0.05, 0.1, 0.15, 0.3], [100.0, 200.0, 300.0, 600.0], (0.25, 0.5)),
+    # a stiff rudder: half of it holds 0.12 rad (the last step), 240 N
+    ([0.025, 0.05, 0.075, 0.12], [50.0, 100.0, 150.0, 240.0], (0.12, 0.24)),
+    # no drag due to sideslip (the Beard & McLain Aerosonde): no slip
+    ([0.05, 0.1, 0.15, 0.3], [0.0, 0.5, 1.0, 2.0], (0.0, 0.0)),
+])
+def test_slip_design_from_the_identified_steps(betas, drags, want):
+    from fwformation.backends.jsbsim.tune import slip_design
+
+    ident = {"slip": {"rudder": [0.1, 0.2, 0.3, 0.5], "beta_rad": betas, "drag_N": drags},
+             "design_speed_mps": 30.0, "mass_kg": 400.0, "engine": {"thrust_per_throttle_N": 1000.0}}
+    got = slip_design(ident)
+    assert got == pytest.approx(want, abs=1e-12)
+    if want[0] > 0:  # worth it: more than 0.3 m/s of descent at the design speed
+        assert want[1] * 1000.0 * 30.0 / (400.0 * 9.80665) > 0.3
+
+
 def test_tune_writes_a_file_that_flies(capsys, tmp_path):
     out = tmp_path / "c172r.yaml"
     code, stdout, err = run_cli(capsys, "tune", "c172r", "--out", out, "--no-check")
@@ -74,6 +104,7 @@ def test_tune_writes_a_file_that_flies(capsys, tmp_path):
     lim = af.limits
     assert lim["min_airspeed_mps"] < lim["airspeed_envelope_mps"][0] < lim["airspeed_envelope_mps"][1]
     assert af.data["energy"]["te_ff"] > 0 and af.data["autopilot"]["p_kp"] > 0
+    assert 0.0 < af.data["energy"]["slip_max"] <= 0.25 and af.data["energy"]["slip_span"] > 0.0  # it has drag due to sideslip
     from fwformation.backends.jsbsim.tune import verify
 
     res = verify(af.data, duration=8.0, bound_m=3.0)  # a short check flight with the written file

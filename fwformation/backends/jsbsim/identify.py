@@ -13,7 +13,9 @@ SI units:
 * :func:`roll_mode`: an aileron step from trim: the roll-rate response's time constant and its
   steady rate per unit aileron;
 * :func:`short_period`: an elevator step from trim: the pitch-rate response's natural frequency
-  and damping ratio (from its overshoot and peak time), and the load factor per unit elevator.
+  and damping ratio (from its overshoot and peak time), and the load factor per unit elevator;
+* :func:`slip_drag`: rudder steps from trim: the sideslip each holds and the drag it adds (what a
+  forward slip gives the energy loop below idle).
 
 None of them needs our inner loops; they are the open-loop airframe. Every failure raises
 :class:`~fwformation.errors.AirframeError` with what could not be measured.
@@ -31,7 +33,8 @@ from fwformation.backends.jsbsim.airframe import _INTEGRATORS, FT, LBF, load_fdm
 from fwformation.constants import GRAVITY_MPS2
 from fwformation.errors import AirframeError
 
-__all__ = ["TrimPoint", "trim_sweep", "thrust_response", "roll_mode", "short_period", "yaw_mode", "stall", "mass_kg"]
+__all__ = ["TrimPoint", "trim_sweep", "thrust_response", "roll_mode", "short_period", "yaw_mode", "slip_drag", "stall",
+           "mass_kg"]
 
 log = logging.getLogger(__name__)
 
@@ -200,6 +203,32 @@ def yaw_mode(af, airspeed_mps: float, rudder: float = 0.05, seconds: float = 1.0
     if not (abs(r) > 1e-5 or abs(beta) > 1e-5):
         raise AirframeError(f"{af.name}: the rudder does not yaw it at {airspeed_mps:g} m/s")
     return {"r_per_rudder": float(r / rudder), "beta_per_rudder": float(beta / rudder)}
+
+
+def slip_drag(af, airspeed_mps: float, rudders=(0.1, 0.2, 0.3, 0.5), seconds: float = 1.5,
+              altitude_m: float = ALTITUDE_M) -> dict:
+    """Rudder steps from trim: the sideslip each one holds and the drag it adds.
+
+    For each rudder (norm) a fresh trim, the step, and over the last third of ``seconds`` the mean
+    ``|beta|`` (rad) and the wind-axis drag (JSBSim's ``forces/fwx-aero-lbs``) less the trim's (N).
+    The airframe flies free (it yaws and rolls a little); the drag is the model's own function of
+    sideslip and alpha, which moves little in that time. Returns ``rudder``, ``beta_rad`` and
+    ``drag_N`` (lists in the order of ``rudders``) and ``trim_drag_N``.
+    """
+    n = int(round(seconds / DT_S))
+    betas, drags, d0 = [], [], None
+    for rud in rudders:
+        fdm, _tp = _trimmed(af, airspeed_mps, altitude_m)
+        d0 = float(fdm["forces/fwx-aero-lbs"]) * LBF
+        fdm["fcs/rudder-cmd-norm"] = float(rud)
+        out = np.empty((n, 2))
+        for i in range(n):
+            fdm.run()
+            out[i] = abs(fdm["aero/beta-rad"]), fdm["forces/fwx-aero-lbs"] * LBF
+        b, d = out[2 * n // 3:].mean(axis=0)
+        betas.append(float(b))
+        drags.append(float(d) - d0)
+    return {"rudder": [float(r) for r in rudders], "beta_rad": betas, "drag_N": drags, "trim_drag_N": d0}
 
 
 def stall(af, airspeed_mps: float, rate_per_s: float = -0.25, seconds: float = 6.0,

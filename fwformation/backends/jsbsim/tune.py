@@ -15,7 +15,8 @@
    (``climb_rate_table``) and the descent it can hold at idle;
 4. **roll mode, short period, yaw**: the roll-rate time constant and gain per aileron, the
    short period's natural frequency, damping and load factor per elevator, the yaw rate and
-   sideslip per rudder;
+   sideslip per rudder, and the drag that sideslip adds (:func:`slip_design`: the energy loop's
+   forward slip below idle, where the model has drag due to sideslip);
 
 then designs the gains by loop shaping (:func:`design`): a PI roll-rate loop whose zero cancels
 the roll mode, crossing at ``omega_p = clip(1/tau_r, 3, 8)`` rad/s, a bank loop 2.5 times slower;
@@ -47,7 +48,7 @@ from fwformation.backends.jsbsim.airframe import Airframe, bare_stock_airframe, 
 from fwformation.constants import GRAVITY_MPS2
 from fwformation.errors import AirframeError, SimulationFault
 
-__all__ = ["tune", "design", "verify", "write_yaml"]
+__all__ = ["tune", "design", "slip_design", "verify", "write_yaml"]
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,11 @@ G = GRAVITY_MPS2
 #: fraction of the short period's natural frequency
 ROLL_CROSSOVER_RADPS = (3.0, 8.0)
 N_CROSSOVER = 0.5
+#: the forward slip below idle: at most this sideslip (rad, about 14 deg), and at most what this much rudder
+#: holds (the rest is for the yaw loop); none where it buys less than this much descent at the design speed
+SLIP_MAX_RAD = 0.25
+SLIP_RUDDER = 0.5
+SLIP_MIN_DESCENT_MPS = 0.3
 
 
 def _with(af: Airframe, **data) -> Airframe:
@@ -165,6 +171,7 @@ def identify_model(af: Airframe) -> dict:
     roll = identify.roll_mode(af, vd)
     sp = identify.short_period(af, vd)
     yaw = identify.yaw_mode(af, vd)
+    slip = identify.slip_drag(af, vd)
     # the lift slope in g per rad of alpha at the design speed, from the trims around it
     a_v = np.array([p.alpha_rad for p in run])
     v_v = np.array([p.airspeed_mps for p in run])
@@ -175,7 +182,8 @@ def identify_model(af: Airframe) -> dict:
     n_per_alpha = float(dcl_da / (1.0 / vd**2))
     return {"airframe": af, "mass_kg": m, "trims": run, "min_airspeed_mps": v_min, "envelope_mps": (lo, hi),
             "design_speed_mps": vd, "engine": eng, "climb_rate_table": climb, "descent_rate_table": dtable, "idle_thrust_N": idle,
-            "descent_rate_mps": descent, "roll": roll, "short_period": sp, "yaw": yaw, "n_per_alpha": n_per_alpha,
+            "descent_rate_mps": descent, "roll": roll, "short_period": sp, "yaw": yaw, "slip": slip,
+            "n_per_alpha": n_per_alpha,
             "stall": st,
             "alpha_at_min_rad": run[0].alpha_rad}
 
@@ -227,6 +235,7 @@ def design(ident: dict) -> dict:
     te_ff = m * G / eng["thrust_per_throttle_N"]
     v_bw = float(min(1.5, 0.8 / t63))
     climb_vd = float(np.interp(vd, *np.array(ident["climb_rate_table"]).T))
+    slip_max, slip_span = slip_design(ident)
     lim = {
         "max_bank_rad": round(MAX_BANK_RAD, 4), "max_load_factor": MAX_LOAD_FACTOR,
         "alpha_max_rad": round(alpha_max, 4), "alpha_stall_rad": round(alpha_stall, 4), "alpha_min_rad": -0.1,
@@ -245,6 +254,8 @@ def design(ident: dict) -> dict:
           "rate_r_kp": r4(r_kd), "rate_r_ki": r4(0.5 * r_kd)}
     energy = {"schedule_airspeed_mps": round(vd, 2), "airspeed_margin_mps": 1.0, "te_ff": r4(te_ff), "v_bw": r4(v_bw),
               "te_kp": r4(te_ff), "te_ki": r4(0.15 * te_ff), "acc_ki": 0.6, "alpha_kp": r4(max(ident["n_per_alpha"], 1.0))}
+    if slip_max > 0.0:
+        energy.update(slip_max=r4(slip_max), slip_span=r4(slip_span))
     tr = [{"airspeed_mps": p.airspeed_mps, "alpha_rad": round(p.alpha_rad, 4), "pitch_trim_norm": round(p.pitch_trim_norm, 4),
            "throttle": round(p.throttle, 4)} for p in ident["trims"]]
     return {"model": af.model, "stock": True, "engine_start": True,
@@ -252,6 +263,27 @@ def design(ident: dict) -> dict:
             "prespin_propeller": bool(af.data.get("prespin_propeller", False)), "mass_kg": round(m, 2),
             "surfaces": copy.deepcopy(af.data["surfaces"]), "throttle": copy.deepcopy(af.data["throttle"]),
             "limits": lim, "autopilot": ap, "energy": energy, "trims": tr}
+
+
+def slip_design(ident: dict) -> tuple:
+    """The forward slip below idle, ``(slip_max rad, slip_span throttle)`` from :func:`identify.slip_drag`'s steps.
+
+    ``slip_max`` is the smaller of :data:`SLIP_MAX_RAD` and the sideslip :data:`SLIP_RUDDER` of rudder
+    holds; ``slip_span`` the throttle whose thrust equals the drag that sideslip adds (``dD /
+    (dT/dthrottle)``), so that the energy loop's command continues below idle at the same gain. ``(0,
+    0)`` (no slip) where that drag buys less than :data:`SLIP_MIN_DESCENT_MPS` of descent at the design
+    speed (``dD V / (m g)``): a model without drag due to sideslip (the Beard & McLain Aerosonde).
+    """
+    sl = ident["slip"]
+    b, d, rud = (np.asarray(sl[k], dtype=float) for k in ("beta_rad", "drag_N", "rudder"))
+    order = np.argsort(b)
+    b, d, rud = b[order], d[order], rud[order]
+    b_max = min(SLIP_MAX_RAD, float(np.interp(SLIP_RUDDER, np.sort(rud), b[np.argsort(rud)])))
+    drag = float(np.interp(b_max, np.concatenate(([0.0], b)), np.concatenate(([0.0], d))))
+    gain = drag * ident["design_speed_mps"] / (ident["mass_kg"] * G)
+    if not (b_max > 0.0 and gain >= SLIP_MIN_DESCENT_MPS):
+        return 0.0, 0.0
+    return b_max, drag / ident["engine"]["thrust_per_throttle_N"]
 
 
 #: the check flight: three aircraft, a level turn at a fifth of the bank limit, initial errors of ~5 m
@@ -354,6 +386,10 @@ def write_yaml(data: dict, path, report: dict | None = None) -> Path:
             f"#   short period {s['omega_n_radps']:.2f} rad/s, damping {s['zeta']:.2f}, {s['n_per_elevator']:.2f} g per elevator;"
             f" yaw {y['r_per_rudder']:.2f} rad/s and {y['beta_per_rudder']:.2f} rad per rudder",
         ]
+        sl = report.get("slip")
+        if sl:
+            pairs = ", ".join(f"{d:+.0f} N at {b:.3f} rad" for b, d in zip(sl["beta_rad"], sl["drag_N"]))
+            head.append(f"#   drag due to sideslip (rudder {', '.join(f'{u:g}' for u in sl['rudder'])}): {pairs}")
         if "check" in report:
             head.append(f"# check flight (3 aircraft, level turn, 30 s): worst follower {report['check']['worst_rms_2nd_half_m']:.3f} m"
                         " RMS over the second half")
