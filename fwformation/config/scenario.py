@@ -137,9 +137,12 @@ class BackendSpec:
     # "vertical" or "none"; the wind it rides low-passed with leader_air_filter_s, its
     # offset decaying back to the scenario's path with leader_air_recovery_s (None: never)
     leader_air: str = "auto"
-    leader_air_recovery_s: float | None = 60.0
+    leader_air_recovery_s: float | None = 30.0
     leader_air_filter_s: float = 3.0
     leader_air_tilt: bool = False  # the root's law is given the reference pitched onto the velocity it rides at
+    # "spare_power": the recovery pauses while the root's throttle is held at the stop it would push against
+    # (not up at full throttle, not down at idle); "always": it never pauses
+    leader_air_recovery: str = "spare_power"
 
 
 @dataclass(frozen=True)
@@ -486,7 +489,8 @@ def default_fdm_hz(dt_s: float) -> float:
 def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
     d = BackendSpec()
     v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist", "leader_air",
-                                "leader_air_recovery_s", "leader_air_filter_s", "leader_air_tilt"), (), line)
+                                "leader_air_recovery_s", "leader_air_filter_s", "leader_air_tilt",
+                                "leader_air_recovery"), (), line)
     fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, default=default_fdm_hz(dt_s))
     aircraft = _airframe_name(v, node, "backend.aircraft") if "aircraft" in node else d.aircraft
     inner = v.choice(node, "inner_loop", "backend.inner_loop", ("path", "energy", "rate"), d.inner_loop)
@@ -505,11 +509,13 @@ def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
         tilt = node["leader_air_tilt"]
         if not isinstance(tilt, bool):
             v.fail("backend.leader_air_tilt", f"must be true or false, got {_kind(tilt)}", v.line_of(node, "leader_air_tilt"))
+    recovery = v.choice(node, "leader_air_recovery", "backend.leader_air_recovery", ("spare_power", "always"),
+                        d.leader_air_recovery)
     if _has(node, "leader_air") and air == "vertical" and leader == "virtual":
         v.fail("backend.leader_air", f"{air!r} moves a flown leader's reference with the air it flies in; "
                "backend.leader is 'virtual' (no aircraft, no air)", v.line_of(node, "leader_air"))
     return BackendSpec(fdm_hz, aircraft.strip(), inner, leader, getattr(node, "lines", {}).get("fdm_hz"), parent_twist,
-                       air, rec, filt, tilt)
+                       air, rec, filt, tilt, recovery)
 
 
 def _airframe_name(v: _V, node, path) -> str:

@@ -17,7 +17,10 @@ rather than a height. Every control step
 velocity), ``W_d`` the scenario's steady vertical wind (a steady up- or downdraft is part of the
 reference the scenario describes), the low-pass's time constant ``leader_air_filter_s`` (the
 air's slow motion is what costs power), ``d`` the accumulated offset and ``T``
-``leader_air_recovery_s`` (``None``: no recovery, the offset is the integral of the gusts). The
+``leader_air_recovery_s`` (``None``: no recovery, the offset is the integral of the gusts), paused
+with ``leader_air_recovery: spare_power`` (the default) while the root's throttle is held at the
+stop the decay would push against (full throttle for a climb back, idle for a descent back; the
+saturation low-passed over :data:`SATURATED_TAU_S` scales ``d / T`` by one minus it). The
 motion is fed to the root's formation law as a velocity of its reference, the twist
 ``xi_ref + (0, R_ref^T (0, 0, u))``, which the reference's own integration then moves it by: the
 root is commanded onto the path the air carries it on, not only pulled there by its position
@@ -39,31 +42,50 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 
-__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "LeaderAir", "air_twist", "air_frame", "air_advance"]
+__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "THROTTLE_COLUMN", "N_PAR", "N_ST", "LeaderAir", "air_twist", "air_frame", "air_advance"]
 
 #: the turbulence ``auto`` rides in (the coherent field only)
 AUTO_SEVERITIES = ("light", "moderate")
 #: the extras column the root's vertical wind is read from (the JSBSim backend's ``wind_d``, m/s, down +)
 WIND_D_COLUMN = "wind_d"
+#: the extras column of the root's commanded throttle (norm, 0-1), read by the spare-power recovery
+THROTTLE_COLUMN = "cmd_throttle"
+#: the throttle (norm) at or beyond which it is held at a stop: full, idle
+THROTTLE_STOPS = (0.98, 0.02)
+#: the low-pass (s) of the throttle's saturation that pauses the recovery (as the energy loop's conflict)
+SATURATED_TAU_S = 1.0
 
 # par: [on, steady vertical wind W_d (m/s), 1 / recovery time (1/s, 0: none), dt (s), the extras column of w_d,
-#       the low-pass's coefficient dt / (tau + dt) (1: none), tilt the controller's reference (1) or not (0)]
+#       the low-pass's coefficient dt / (tau + dt) (1: none), tilt the controller's reference (1) or not (0),
+#       recover with spare power only (1) or always (0), the extras column of the root's throttle,
+#       the throttle saturation's low-pass coefficient]
 # st:  [offset d (m, down +), this step's u (m/s), largest |d| so far (m), the low-passed gust (m/s), started,
-#       the last tilt (rad), the tilt started]
+#       the last tilt (rad), the tilt started, the low-passed throttle saturation (+1 full, -1 idle)]
+N_PAR, N_ST = 10, 8
 
 
 @njit(cache=True, error_model="numpy")
-def air_twist(par, st, g_ref, xi_row, w_d, out):
+def air_twist(par, st, g_ref, xi_row, w_d, thr, out):
     """This step's reference twist for the root: ``xi_row`` plus the air's vertical motion, into ``out`` (6,).
 
-    ``g_ref`` (4, 4) the reference now, ``w_d`` the vertical wind at the root (m/s, down +).
+    ``g_ref`` (4, 4) the reference now, ``w_d`` the vertical wind at the root (m/s, down +), ``thr``
+    the root's throttle (norm; read only with the spare-power recovery, ``par[7]``).
     ``st[1]`` keeps the step's vertical velocity ``u`` for :func:`air_advance`.
     """
     gust = w_d - par[1]
     if st[4] == 0.0:
         st[3], st[4] = gust, 1.0
     st[3] += par[5] * (gust - st[3])
-    u = st[3] - par[2] * st[0]
+    rec = par[2] * st[0]
+    if par[7] != 0.0:
+        # the recovery with spare power only: not up while the root's throttle is held at full, not down while at idle
+        sat = 1.0 if thr >= THROTTLE_STOPS[0] else (-1.0 if thr <= THROTTLE_STOPS[1] else 0.0)
+        st[7] += par[9] * (sat - st[7])
+        if rec > 0.0:
+            rec *= 1.0 - max(st[7], 0.0)
+        else:
+            rec *= 1.0 - max(-st[7], 0.0)
+    u = st[3] - rec
     st[1] = u
     for c in range(6):
         out[c] = xi_row[c]
@@ -132,8 +154,11 @@ class LeaderAir:
         self.par = np.array([1.0 if self.on else 0.0, float(scn.environment.wind_ned_mps[2]),
                              0.0 if rec is None else 1.0 / float(rec), dt,
                              float(self.column) if self.on else -1.0, dt / (float(tau) + dt),
-                             1.0 if spec.leader_air_tilt else 0.0])
-        self.st = np.zeros(7)
+                             1.0 if spec.leader_air_tilt else 0.0, 0.0, -1.0, dt / (SATURATED_TAU_S + dt)])
+        names = tuple(extras_names)
+        if self.on and spec.leader_air_recovery == "spare_power" and THROTTLE_COLUMN in names:
+            self.par[7], self.par[8] = 1.0, float(names.index(THROTTLE_COLUMN))
+        self.st = np.zeros(N_ST)
         # scratch: the step's reference twist (integrated), the reference and twist the root's law is given
         self.xi, self.g_ctrl, self.xi_ctrl = np.zeros(6), np.zeros((1, 4, 4)), np.zeros(6)
 
@@ -142,7 +167,8 @@ class LeaderAir:
         with)``: ``g_ref, xi_row, xi_row`` when off."""
         if not self.on:
             return g_ref, xi_row, xi_row
-        air_twist(self.par, self.st, g_ref, xi_row, float(extras_values[root, self.column]), self.xi)
+        thr = float(extras_values[root, int(self.par[8])]) if self.par[7] != 0.0 else 0.5
+        air_twist(self.par, self.st, g_ref, xi_row, float(extras_values[root, self.column]), thr, self.xi)
         air_frame(self.par, self.st, g_ref, self.xi, self.g_ctrl[0], self.xi_ctrl)
         return self.g_ctrl[0], self.xi_ctrl, self.xi
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -26,22 +27,32 @@ def _with(text, backend_keys):
 
 
 def _offsets_from_the_recorded_wind(rec, scn):
-    """The offset at every step, recomputed from the root's recorded vertical wind (docs/flight_control.md's recurrence)."""
+    """The offset at every step, recomputed from the root's recorded vertical wind and throttle
+    (docs/flight_control.md's recurrence; with ``spare_power`` the recovery pauses at the throttle stop it would
+    push against: up at full, down at idle, the saturation low-passed over 1 s)."""
     spec, dt = scn.backend, scn.dt_s
     w = rec.extras["wind_d"][:, scn.dag.root] - scn.environment.wind_ned_mps[2]
+    thr = rec.extras["cmd_throttle"][:, scn.dag.root]
     a = dt / (spec.leader_air_filter_s + dt)
+    a_s = dt / (1.0 + dt)
     inv_t = 0.0 if spec.leader_air_recovery_s is None else 1.0 / spec.leader_air_recovery_s
-    d, lp, out = 0.0, w[0], [0.0]
+    d, lp, sat, out = 0.0, w[0], 0.0, [0.0]
     for k in range(rec.n_rows - 1):  # the last row's step is not flown
         lp += a * (w[k] - lp)
-        d += dt * (lp - inv_t * d)
+        r = inv_t * d
+        if spec.leader_air_recovery == "spare_power":
+            sat += a_s * ((1.0 if thr[k] >= 0.98 else -1.0 if thr[k] <= 0.02 else 0.0) - sat)
+            r *= 1.0 - max(sat if r > 0 else -sat, 0.0)
+        d += dt * (lp - r)
         out.append(d)
     return np.array(out)
 
 
 @pytest.mark.parametrize("seed", [3, 6])
 @pytest.mark.parametrize("keys", ["leader_air: auto", "leader_air: vertical, leader_air_recovery_s: null, "
-                                  "leader_air_filter_s: 0"], ids=["default", "no-filter-no-recovery"])
+                                  "leader_air_filter_s: 0",
+                                  "leader_air: vertical, leader_air_recovery_s: 8, leader_air_recovery: always"],
+                         ids=["default", "no-filter-no-recovery", "always-recovering"])
 def test_the_reference_rides_the_root_s_vertical_wind_and_the_root_follows_it(tmp_path, keys, seed):
     text = ROUGH.replace("dt: 0.02", f"dt: 0.02\nseed: {seed}")
     scn = load_scenario(write(tmp_path, _with(text, keys)))
@@ -54,6 +65,10 @@ def test_the_reference_rides_the_root_s_vertical_wind_and_the_root_follows_it(tm
     assert info["offset_d_m"] == pytest.approx(d[-1], abs=2e-3)
     assert info["max_abs_offset_m"] == pytest.approx(np.max(np.abs(d)), abs=2e-3)
     assert np.max(np.abs(d)) > 5.0  # these seeds' gusts move it by metres: the comparison below can tell
+    if scn.backend.leader_air_recovery == "spare_power" and scn.backend.leader_air_recovery_s is not None:
+        # the root's throttle met its stops in these gusts: the recurrence without the pause is another offset
+        always = dataclasses.replace(scn, backend=dataclasses.replace(scn.backend, leader_air_recovery="always"))
+        assert np.max(np.abs(_offsets_from_the_recorded_wind(rec, always) - d)) > 0.05
     # the root flies the moved reference: its height against the same run without it follows the offset, with the
     # lag of its formation law (ka 0.3 turns a velocity demand into a path angle at about 0.3 1/s)
     moved = rec.g[:, scn.dag.root, 2, 3] - held.g[:, scn.dag.root, 2, 3]
@@ -89,6 +104,7 @@ def test_cli_reports_the_offset_in_the_summary(capsys, tmp_path):
     ("leader_air_recovery_s: -4", "backend.leader_air_recovery_s"),
     ("leader_air_filter_s: fast", "backend.leader_air_filter_s"),
     ("leader_air_tilt: 1", "backend.leader_air_tilt"),
+    ("leader_air_recovery: sometimes", "backend.leader_air_recovery"),
 ])
 def test_bad_leader_air_exits_2_with_the_key_path(capsys, tmp_path, keys, path):
     code, _, err = run_cli(capsys, "check", write(tmp_path, _with(THREE, keys)))

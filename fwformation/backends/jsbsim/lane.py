@@ -40,7 +40,7 @@ from fwformation.backends.jsbsim.kernels import C_EULER, C_V, assemble_state, di
 from fwformation.formation.kernels import _integrate_one, _step
 from fwformation.sim.argtable import b1 as _b1, b2 as _b2, f1 as _f1, f2 as _f2, f3 as _f3, f4 as _f4, g4 as _g4  # noqa: F401
 from fwformation.sim.argtable import i1 as _i1, i2 as _i2, table  # noqa: F401  - the readers the generated entry calls
-from fwformation.sim.airmass import air_advance, air_frame, air_twist
+from fwformation.sim.airmass import N_PAR, N_ST, air_advance, air_frame, air_twist
 from fwformation.sim.recorder import ROWS_SLOT
 from fwformation.sim.knowledge import _KI_ACTIVE, _KI_ATT, _KI_GNSS, inner_loop_inputs, know_after, know_before
 
@@ -89,7 +89,8 @@ def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, 
     xk = xi_ref[k - ctr[_RSTART]]
     gr = g_ref
     if air_par[0] != 0.0:  # the root's reference riding the air (fwformation.sim.airmass), and the law's frame of it
-        air_twist(air_par, air_st, g_ref[0], xk, ex[ctr[_ROOT], int(air_par[4])], air_xi)
+        air_twist(air_par, air_st, g_ref[0], xk, ex[ctr[_ROOT], int(air_par[4])],
+                  ex[ctr[_ROOT], int(air_par[8])] if air_par[7] != 0.0 else 0.5, air_xi)
         air_frame(air_par, air_st, g_ref[0], air_xi, air_g[0], air_xc)
         gr, xk = air_g, air_xc
     bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], gr, xk, gs, src,
@@ -468,7 +469,7 @@ def run_lane(backend, ctrl, state, g_ref, tables_at, rec, progress=None, know=No
         tw_ptr=getattr(be, "tw_ptr", np.zeros((m, 3), dtype=np.int64)), wind_rec=be.wind_rec,
         kt=kt, raw_m=np.zeros_like(be.raw), Rp_m=np.zeros_like(be.R_path),
         tmp44=np.zeros((4, 4)), src_ff=np.zeros((n, 6)),
-        air_par=air.par if air is not None else np.zeros(7), air_st=air.st if air is not None else np.zeros(7),
+        air_par=air.par if air is not None else np.zeros(N_PAR), air_st=air.st if air is not None else np.zeros(N_ST),
         air_xi=air.xi if air is not None else np.zeros(6), air_g=air.g_ctrl if air is not None else np.zeros((1, 4, 4)),
         air_xc=air.xi_ctrl if air is not None else np.zeros(6))
     tab, _keep = _argument_table(args)  # _keep holds every array alive while the table points at it
