@@ -141,7 +141,8 @@ class BackendSpec:
     leader_air_filter_s: float = 3.0
     leader_air_tilt: bool = False  # the root's law is given the reference pitched onto the velocity it rides at
     # "spare_power": the recovery pauses while the root's throttle is held at the stop it would push against
-    # (not up at full throttle, not down at idle); "always": it never pauses
+    # (not up at full throttle, not down at idle); "formation_power": while any aircraft's is (every throttle read
+    # directly, no link model: an ideal); "always": it never pauses
     leader_air_recovery: str = "spare_power"
 
 
@@ -509,7 +510,7 @@ def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
         tilt = node["leader_air_tilt"]
         if not isinstance(tilt, bool):
             v.fail("backend.leader_air_tilt", f"must be true or false, got {_kind(tilt)}", v.line_of(node, "leader_air_tilt"))
-    recovery = v.choice(node, "leader_air_recovery", "backend.leader_air_recovery", ("spare_power", "always"),
+    recovery = v.choice(node, "leader_air_recovery", "backend.leader_air_recovery", ("spare_power", "formation_power", "always"),
                         d.leader_air_recovery)
     if _has(node, "leader_air") and air == "vertical" and leader == "virtual":
         v.fail("backend.leader_air", f"{air!r} moves a flown leader's reference with the air it flies in; "

@@ -20,7 +20,9 @@ air's slow motion is what costs power), ``d`` the accumulated offset and ``T``
 ``leader_air_recovery_s`` (``None``: no recovery, the offset is the integral of the gusts), paused
 with ``leader_air_recovery: spare_power`` (the default) while the root's throttle is held at the
 stop the decay would push against (full throttle for a climb back, idle for a descent back; the
-saturation low-passed over :data:`SATURATED_TAU_S` scales ``d / T`` by one minus it). The
+saturation low-passed over :data:`SATURATED_TAU_S` scales ``d / T`` by one minus it), or with
+``formation_power`` while any aircraft's is (:func:`recovery_throttle`; every throttle read directly,
+with no link model between the aircraft and the reference: an ideal of a wingman's call). The
 motion is fed to the root's formation law as a velocity of its reference, the twist
 ``xi_ref + (0, R_ref^T (0, 0, u))``, which the reference's own integration then moves it by: the
 root is commanded onto the path the air carries it on, not only pulled there by its position
@@ -42,7 +44,7 @@ from numba import njit
 
 from fwformation import _kernel_cache  # noqa: F401  - before any @njit: one cache stamp for every kernel file
 
-__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "THROTTLE_COLUMN", "N_PAR", "N_ST", "LeaderAir", "air_twist", "air_frame", "air_advance"]
+__all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "THROTTLE_COLUMN", "N_PAR", "N_ST", "LeaderAir", "air_twist", "air_frame", "air_advance", "recovery_throttle"]
 
 #: the turbulence ``auto`` rides in (the coherent field only)
 AUTO_SEVERITIES = ("light", "moderate")
@@ -57,7 +59,7 @@ SATURATED_TAU_S = 1.0
 
 # par: [on, steady vertical wind W_d (m/s), 1 / recovery time (1/s, 0: none), dt (s), the extras column of w_d,
 #       the low-pass's coefficient dt / (tau + dt) (1: none), tilt the controller's reference (1) or not (0),
-#       recover with spare power only (1) or always (0), the extras column of the root's throttle,
+#       recover with the root's spare power (1), the formation's (2) or always (0), the extras column of the throttle,
 #       the throttle saturation's low-pass coefficient]
 # st:  [offset d (m, down +), this step's u (m/s), largest |d| so far (m), the low-passed gust (m/s), started,
 #       the last tilt (rad), the tilt started, the low-passed throttle saturation (+1 full, -1 idle)]
@@ -93,6 +95,26 @@ def air_twist(par, st, g_ref, xi_row, w_d, thr, out):
     out[3] += g_ref[2, 0] * u
     out[4] += g_ref[2, 1] * u
     out[5] += g_ref[2, 2] * u
+
+
+@njit(cache=True, error_model="numpy")
+def recovery_throttle(par, ex, root):
+    """The throttle :func:`air_twist`'s pause reads, from the extras ``ex`` (one row an aircraft): 0.5 (no pause)
+    without the spare-power recovery (``par[7]`` 0), the root's own (1), or the formation's (2): full if any
+    aircraft's throttle is at full, else idle if any is at idle, else 0.5."""
+    if par[7] == 0.0:
+        return 0.5
+    c = int(par[8])
+    if par[7] == 1.0:
+        return ex[root, c]
+    hi, lo = ex[0, c], ex[0, c]
+    for i in range(1, ex.shape[0]):
+        hi, lo = max(hi, ex[i, c]), min(lo, ex[i, c])
+    if hi >= THROTTLE_STOPS[0]:
+        return 1.0
+    if lo <= THROTTLE_STOPS[1]:
+        return 0.0
+    return 0.5
 
 
 @njit(cache=True, error_model="numpy")
@@ -156,8 +178,9 @@ class LeaderAir:
                              float(self.column) if self.on else -1.0, dt / (float(tau) + dt),
                              1.0 if spec.leader_air_tilt else 0.0, 0.0, -1.0, dt / (SATURATED_TAU_S + dt)])
         names = tuple(extras_names)
-        if self.on and spec.leader_air_recovery == "spare_power" and THROTTLE_COLUMN in names:
-            self.par[7], self.par[8] = 1.0, float(names.index(THROTTLE_COLUMN))
+        if self.on and spec.leader_air_recovery in ("spare_power", "formation_power") and THROTTLE_COLUMN in names:
+            self.par[7] = 1.0 if spec.leader_air_recovery == "spare_power" else 2.0
+            self.par[8] = float(names.index(THROTTLE_COLUMN))
         self.st = np.zeros(N_ST)
         # scratch: the step's reference twist (integrated), the reference and twist the root's law is given
         self.xi, self.g_ctrl, self.xi_ctrl = np.zeros(6), np.zeros((1, 4, 4)), np.zeros(6)
@@ -167,7 +190,7 @@ class LeaderAir:
         with)``: ``g_ref, xi_row, xi_row`` when off."""
         if not self.on:
             return g_ref, xi_row, xi_row
-        thr = float(extras_values[root, int(self.par[8])]) if self.par[7] != 0.0 else 0.5
+        thr = recovery_throttle(self.par, np.asarray(extras_values, dtype=float), root)
         air_twist(self.par, self.st, g_ref, xi_row, float(extras_values[root, self.column]), thr, self.xi)
         air_frame(self.par, self.st, g_ref, self.xi, self.g_ctrl[0], self.xi_ctrl)
         return self.g_ctrl[0], self.xi_ctrl, self.xi

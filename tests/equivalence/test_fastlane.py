@@ -46,7 +46,9 @@ def _identical(a, b):
     THREE,
     THREE.replace("inner_loop: path}", "inner_loop: path, leader: virtual, parent_twist: measured}"),
     THREE.replace("fdm_hz: 100,", "fdm_hz: 150,"),  # three FDM steps per control step
-], ids=["commanded", "virtual-measured", "k3"])
+    THREE.replace("inner_loop: path}", "inner_loop: energy, leader_air: vertical, leader_air_recovery: formation_power, "
+                  "leader_air_recovery_s: 5}") + "environment: {turbulence: moderate, sigma_mps: 2.5}\n",
+], ids=["commanded", "virtual-measured", "k3", "leader-air-formation-power"])
 def test_lane_is_bit_identical_to_the_generic_loop(tmp_path, text):
     scn = load_scenario(write(tmp_path, text)).with_duration(1.5)
     a, b = _both(scn)

@@ -29,10 +29,14 @@ def _with(text, backend_keys):
 def _offsets_from_the_recorded_wind(rec, scn):
     """The offset at every step, recomputed from the root's recorded vertical wind and throttle
     (docs/flight_control.md's recurrence; with ``spare_power`` the recovery pauses at the throttle stop it would
-    push against: up at full, down at idle, the saturation low-passed over 1 s)."""
+    push against: up at full, down at idle, the saturation low-passed over 1 s; with ``formation_power`` the stop
+    is any aircraft's: full if one is at full, else idle if one is at idle)."""
     spec, dt = scn.backend, scn.dt_s
     w = rec.extras["wind_d"][:, scn.dag.root] - scn.environment.wind_ned_mps[2]
     thr = rec.extras["cmd_throttle"][:, scn.dag.root]
+    if spec.leader_air_recovery == "formation_power":
+        every = rec.extras["cmd_throttle"]
+        thr = np.where(every.max(axis=1) >= 0.98, 1.0, np.where(every.min(axis=1) <= 0.02, 0.0, 0.5))
     a = dt / (spec.leader_air_filter_s + dt)
     a_s = dt / (1.0 + dt)
     inv_t = 0.0 if spec.leader_air_recovery_s is None else 1.0 / spec.leader_air_recovery_s
@@ -40,7 +44,7 @@ def _offsets_from_the_recorded_wind(rec, scn):
     for k in range(rec.n_rows - 1):  # the last row's step is not flown
         lp += a * (w[k] - lp)
         r = inv_t * d
-        if spec.leader_air_recovery == "spare_power":
+        if spec.leader_air_recovery in ("spare_power", "formation_power"):
             sat += a_s * ((1.0 if thr[k] >= 0.98 else -1.0 if thr[k] <= 0.02 else 0.0) - sat)
             r *= 1.0 - max(sat if r > 0 else -sat, 0.0)
         d += dt * (lp - r)
@@ -51,8 +55,9 @@ def _offsets_from_the_recorded_wind(rec, scn):
 @pytest.mark.parametrize("seed", [3, 6])
 @pytest.mark.parametrize("keys", ["leader_air: auto", "leader_air: vertical, leader_air_recovery_s: null, "
                                   "leader_air_filter_s: 0",
-                                  "leader_air: vertical, leader_air_recovery_s: 8, leader_air_recovery: always"],
-                         ids=["default", "no-filter-no-recovery", "always-recovering"])
+                                  "leader_air: vertical, leader_air_recovery_s: 8, leader_air_recovery: always",
+                                  "leader_air: vertical, leader_air_recovery_s: 8, leader_air_recovery: formation_power"],
+                         ids=["default", "no-filter-no-recovery", "always-recovering", "formation-power"])
 def test_the_reference_rides_the_root_s_vertical_wind_and_the_root_follows_it(tmp_path, keys, seed):
     text = ROUGH.replace("dt: 0.02", f"dt: 0.02\nseed: {seed}")
     scn = load_scenario(write(tmp_path, _with(text, keys)))
@@ -69,6 +74,10 @@ def test_the_reference_rides_the_root_s_vertical_wind_and_the_root_follows_it(tm
         # the root's throttle met its stops in these gusts: the recurrence without the pause is another offset
         always = dataclasses.replace(scn, backend=dataclasses.replace(scn.backend, leader_air_recovery="always"))
         assert np.max(np.abs(_offsets_from_the_recorded_wind(rec, always) - d)) > 0.05
+    if scn.backend.leader_air_recovery == "formation_power":
+        # the followers met their stops apart from the root's: the root's own pause is another offset
+        own = dataclasses.replace(scn, backend=dataclasses.replace(scn.backend, leader_air_recovery="spare_power"))
+        assert np.max(np.abs(_offsets_from_the_recorded_wind(rec, own) - d)) > 0.05
     # the root flies the moved reference: its height against the same run without it follows the offset, with the
     # lag of its formation law (ka 0.3 turns a velocity demand into a path angle at about 0.3 1/s)
     moved = rec.g[:, scn.dag.root, 2, 3] - held.g[:, scn.dag.root, 2, 3]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fwformation.geometry.lie import se3_exp
-from fwformation.sim.airmass import N_PAR, N_ST, SATURATED_TAU_S, air_advance, air_frame, air_twist
+from fwformation.sim.airmass import N_PAR, N_ST, SATURATED_TAU_S, air_advance, air_frame, air_twist, recovery_throttle
 
 
 def _par(w_mean=0.0, recovery=None, dt=0.01, tau=0.0, tilt=False, spare_power=False):
@@ -167,3 +167,19 @@ def test_always_ignores_the_throttle():
     a = _recovered(10.0, 1.0, 700, spare_power=False)
     b = _recovered(10.0, 0.5, 700, spare_power=False)
     assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("mode, throttles, want", [
+    (0.0, [1.0, 0.3, 0.0], 0.5),    # always: no pause, whatever the throttles
+    (1.0, [0.7, 1.0, 0.0], 0.7),    # spare power: the root's own (row 0 here)
+    (2.0, [0.7, 0.4, 0.99], 1.0),   # the formation's: one aircraft at full pauses the climb back
+    (2.0, [0.7, 0.01, 0.5], 0.0),   # one at idle pauses the descent back
+    (2.0, [0.7, 0.01, 0.99], 1.0),  # both: full first (the climb back is the costly one)
+    (2.0, [0.7, 0.5, 0.9], 0.5),    # nobody at a stop
+])
+def test_the_throttle_the_pause_reads(mode, throttles, want):
+    par = _par(spare_power=True)
+    par[7] = mode
+    ex = np.zeros((len(throttles), 16))
+    ex[:, 14] = throttles  # the throttle column of _par
+    assert recovery_throttle(par, ex, 0) == want

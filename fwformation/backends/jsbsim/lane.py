@@ -40,7 +40,7 @@ from fwformation.backends.jsbsim.kernels import C_EULER, C_V, assemble_state, di
 from fwformation.formation.kernels import _integrate_one, _step
 from fwformation.sim.argtable import b1 as _b1, b2 as _b2, f1 as _f1, f2 as _f2, f3 as _f3, f4 as _f4, g4 as _g4  # noqa: F401
 from fwformation.sim.argtable import i1 as _i1, i2 as _i2, table  # noqa: F401  - the readers the generated entry calls
-from fwformation.sim.airmass import N_PAR, N_ST, air_advance, air_frame, air_twist
+from fwformation.sim.airmass import N_PAR, N_ST, air_advance, air_frame, air_twist, recovery_throttle
 from fwformation.sim.recorder import ROWS_SLOT
 from fwformation.sim.knowledge import _KI_ACTIVE, _KI_ATT, _KI_GNSS, inner_loop_inputs, know_after, know_before
 
@@ -90,7 +90,7 @@ def _control_and_record(ctr, fpar, order, ia, fa, cfg, cf, R_prev, R_bar, craw, 
     gr = g_ref
     if air_par[0] != 0.0:  # the root's reference riding the air (fwformation.sim.airmass), and the law's frame of it
         air_twist(air_par, air_st, g_ref[0], xk, ex[ctr[_ROOT], int(air_par[4])],
-                  ex[ctr[_ROOT], int(air_par[8])] if air_par[7] != 0.0 else 0.5, air_xi)
+                  recovery_throttle(air_par, ex, ctr[_ROOT]), air_xi)
         air_frame(air_par, air_st, g_ref[0], air_xi, air_g[0], air_xc)
         gr, xk = air_g, air_xc
     bad = _step(order, ia, fa, cfg, cf, R_prev, rates[k - ctr[_RSTART]], gr, xk, gs, src,
