@@ -50,7 +50,7 @@ __all__ = ["AUTO_SEVERITIES", "WIND_D_COLUMN", "THROTTLE_COLUMN", "N_PAR", "N_ST
 AUTO_SEVERITIES = ("light", "moderate")
 #: the extras column the root's vertical wind is read from (the JSBSim backend's ``wind_d``, m/s, down +)
 WIND_D_COLUMN = "wind_d"
-#: the extras column of the root's commanded throttle (norm, 0-1), read by the spare-power recovery
+#: the extras column of the commanded throttle (norm, 0-1), read by the spare-power recovery (:func:`recovery_throttle`)
 THROTTLE_COLUMN = "cmd_throttle"
 #: the throttle (norm) at or beyond which it is held at a stop: full, idle
 THROTTLE_STOPS = (0.98, 0.02)
@@ -71,7 +71,7 @@ def air_twist(par, st, g_ref, xi_row, w_d, thr, out):
     """This step's reference twist for the root: ``xi_row`` plus the air's vertical motion, into ``out`` (6,).
 
     ``g_ref`` (4, 4) the reference now, ``w_d`` the vertical wind at the root (m/s, down +), ``thr``
-    the root's throttle (norm; read only with the spare-power recovery, ``par[7]``).
+    the throttle the pause reads (norm, :func:`recovery_throttle`; read only with ``par[7]`` not 0).
     ``st[1]`` keeps the step's vertical velocity ``u`` for :func:`air_advance`.
     """
     gust = w_d - par[1]
@@ -80,7 +80,7 @@ def air_twist(par, st, g_ref, xi_row, w_d, thr, out):
     st[3] += par[5] * (gust - st[3])
     rec = par[2] * st[0]
     if par[7] != 0.0:
-        # the recovery with spare power only: not up while the root's throttle is held at full, not down while at idle
+        # the recovery with spare power only: not up while the throttle read is held at full, not down while at idle
         sat = 1.0 if thr >= THROTTLE_STOPS[0] else (-1.0 if thr <= THROTTLE_STOPS[1] else 0.0)
         st[7] += par[9] * (sat - st[7])
         if rec > 0.0:

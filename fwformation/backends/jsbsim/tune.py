@@ -276,10 +276,9 @@ def slip_design(ident: dict) -> tuple:
     """
     sl = ident["slip"]
     b, d, rud = (np.asarray(sl[k], dtype=float) for k in ("beta_rad", "drag_N", "rudder"))
-    order = np.argsort(b)
-    b, d, rud = b[order], d[order], rud[order]
-    b_max = min(SLIP_MAX_RAD, float(np.interp(SLIP_RUDDER, np.sort(rud), b[np.argsort(rud)])))
-    drag = float(np.interp(b_max, np.concatenate(([0.0], b)), np.concatenate(([0.0], d))))
+    by_rud, by_b = np.argsort(rud), np.argsort(b)
+    b_max = min(SLIP_MAX_RAD, float(np.interp(SLIP_RUDDER, rud[by_rud], b[by_rud])))
+    drag = float(np.interp(b_max, np.concatenate(([0.0], b[by_b])), np.concatenate(([0.0], d[by_b]))))
     gain = drag * ident["design_speed_mps"] / (ident["mass_kg"] * G)
     if not (b_max > 0.0 and gain >= SLIP_MIN_DESCENT_MPS):
         return 0.0, 0.0
