@@ -70,6 +70,8 @@ def test_defaults_come_from_the_schema():
     (("surfaces:", "energy: {power_reserve: 1.0}\nsurfaces:"), "energy.power_reserve", "in [0, "),
     (("surfaces:", "energy: {parent_priority: -0.5}\nsurfaces:"), "energy.parent_priority", "in [0, "),
     (("surfaces:", "energy: {climb_reserve: lots}\nsurfaces:"), "energy.climb_reserve", "must be a number"),
+    (("surfaces:", "energy: {slip_max: 0.8}\nsurfaces:"), "energy.slip_max", "in [0, "),
+    (("surfaces:", "energy: {slip_span: 0}\nsurfaces:"), "energy.slip_span", "in [0.001, "),
 ])
 def test_bad_input_is_one_line_with_the_key_path_and_line(edit, path, says):
     text = MINIMAL.replace(*edit)
