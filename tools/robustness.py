@@ -61,12 +61,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
+
 AIRFRAMES = ("aerosonde", "c172p", "J3Cub")
 WEATHER = ("calm", "crosswind", "light", "moderate")
 #: turbulence fields: name -> function(level) -> the scenario's ``environment`` entries for that level
 FIELDS = {"coherent": lambda level: {"turbulence": level, "turbulence_field": "coherent"},
           "jsbsim": lambda level: {"turbulence": level, "turbulence_field": "jsbsim"}}
 DOC_BEGIN, DOC_END = "<!-- robustness:begin -->", "<!-- robustness:end -->"
+#: issue 14's goals per weather: (p90 at most, max at most; None: no goal), metres of the worst follower's 2nd-half RMS
+GOALS = {"calm": (0.1, 0.3), "light": (0.5, None), "moderate": (1.5, 3.0)}
+#: the confidence of the p90's bounds and of the goal's verdict (fwformation.analysis.stats)
+CONFIDENCE = 0.95
 
 
 def environment(weather: str, field: str = "jsbsim") -> dict:
@@ -247,10 +253,13 @@ def _stats(rows):
     rms = np.array([r["worst_rms_2nd_half_m"] for r in ok])
     t1 = [r["worst_time_to_1m_s"] for r in ok]
     t1v = np.array([t for t in t1 if t is not None])
+    bounds = quantile_bounds(rms, 0.9, CONFIDENCE) if len(rms) else None
     return {
         "runs": len(rows), "faults": sum(r["status"] == "fault" for r in rows),
         "median_m": float(np.median(rms)) if len(rms) else None,
         "p90_m": float(np.percentile(rms, 90)) if len(rms) else None,
+        "p90_lower_m": bounds.lower if bounds else None, "p90_upper_m": bounds.upper if bounds else None,
+        "rms_m": [float(x) for x in rms],
         "max_m": float(rms.max()) if len(rms) else None,
         "t1m_median_s": float(np.median(t1v)) if len(t1v) else None,
         "t1m_max_s": (float(t1v.max()) if len(t1v) == len(t1) else "never") if len(t1) else None,
@@ -266,10 +275,25 @@ def _fmt(x, spec=".3f", unit=" m"):
     return f"{x:{spec}}{unit}"
 
 
+def goal_text(weather: str, loop: str, st: dict) -> str:
+    """The table's goal cell: issue 14's p90 goal for ``weather`` with its verdict at :data:`CONFIDENCE` (from the
+    p90's distribution-free bounds: ``holds``, ``fails``, or ``open`` when the cases do not decide it), and the max
+    goal (``met`` or ``not met`` on these cases); ``-`` for the kinematic floor and a weather without a goal."""
+    goal = GOALS.get(weather)
+    if goal is None or loop == "kinematic" or not st["rms_m"] or st["faults"]:
+        return "-" if goal is None or loop == "kinematic" else f"p90 <= {goal[0]:g} m: **fails** (a fault)"
+    p90_goal, max_goal = goal
+    out = f"p90 <= {p90_goal:g} m: **{goal_verdict(st['rms_m'], p90_goal, 0.9, CONFIDENCE)}**"
+    if max_goal is not None:
+        out += f"; max <= {max_goal:g} m: {'met' if st['max_m'] <= max_goal else '**not met**'}"
+    return out
+
+
 def table(results, loops) -> str:
     """The markdown table: per airframe, weather and inner loop."""
-    lines = ["| airframe | weather | inner loop | runs | median | p90 | max | faults | time to 1 m, median / max |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [f"| airframe | weather | inner loop | runs | median | p90 | p90, {100 * CONFIDENCE:g} % bounds | max | faults | "
+             "time to 1 m, median / max | goal |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = []
     for r in results:
         k = (r["airframe"], r["weather"], r["inner_loop"])
@@ -278,9 +302,16 @@ def table(results, loops) -> str:
     for af, w, loop in keys:
         st = _stats([r for r in results if (r["airframe"], r["weather"], r["inner_loop"]) == (af, w, loop) and r["kind"] != "named"])
         label = "(no weather)" if loop == "kinematic" else w
-        lines.append(f"| {af} | {label} | `{loop}` | {st['runs']} | {_fmt(st['median_m'])} | {_fmt(st['p90_m'])} | "
+        lo, up = st["p90_lower_m"], st["p90_upper_m"]
+        bnd = "-" if not st["rms_m"] else f"{_fmt(lo, '.2f', '')} .. {_fmt(up, '.2f', '') if up is not None else '?'} m"
+        lines.append(f"| {af} | {label} | `{loop}` | {st['runs']} | {_fmt(st['median_m'])} | {_fmt(st['p90_m'])} | {bnd} | "
                      f"**{_fmt(st['max_m'])}** | {st['faults']} | {_fmt(st['t1m_median_s'], '.1f', ' s')} / "
-                     f"{_fmt(st['t1m_max_s'], '.1f', ' s')} |")
+                     f"{_fmt(st['t1m_max_s'], '.1f', ' s')} | {goal_text(w, loop, st)} |")
+    lines += ["", f"(The p90's bounds are distribution-free one-sided {100 * CONFIDENCE:g} % confidence bounds from the order "
+              "statistics, `fwformation.analysis.stats`: `?` where the cases are too few for an upper bound, fewer than "
+              f"{cases_for_upper_bound(0.9, CONFIDENCE)}. A p90 goal **holds** when the upper bound is within it, **fails** "
+              "when the lower bound is beyond it, and is **open** otherwise: more cases would decide it. The max goal is "
+              "whether these cases' largest error is within it.)"]
     named = [r for r in results if r["kind"] == "named"]
     if named:
         lines += ["", "| named case (calm) | inner loop | worst follower, 2nd-half RMS | status |", "|---|---|---|---|"]

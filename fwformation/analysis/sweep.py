@@ -712,14 +712,25 @@ def _percentile(xs, q):
     return float(np.percentile(np.asarray(xs, dtype=float), q)) if xs else None
 
 
+#: the confidence of the p90's bounds in the summary (:mod:`fwformation.analysis.stats`)
+P90_CONFIDENCE = 0.95
+
+
 def _stats(results: list) -> dict:
+    from fwformation.analysis.stats import quantile_bounds
+
     worst = [w for w in (worst_rms(r) for r in results if r["status"] == "ok") if w is not None]
+    worst = [w for w in worst if math.isfinite(w)]
     counts = {s: sum(1 for r in results if r["status"] == s) for s in STATUSES}
+    b = quantile_bounds(worst, 0.9, P90_CONFIDENCE)
     return {
         "runs": len(results),
         **counts,
         "median_worst_rms_m": _percentile(worst, 50),
         "p90_worst_rms_m": _percentile(worst, 90),
+        # distribution-free one-sided bounds on the p90 of the distribution the runs were drawn from (None: too
+        # few runs for that side; an upper bound at 95 % needs 29)
+        "p90_worst_rms_bounds_m": [b.lower, b.upper],
         "max_worst_rms_m": max(worst) if worst else None,
     }
 
@@ -804,6 +815,14 @@ def _plot(plan: SweepPlan, rows: list, out: Path) -> list:
     if not groups:
         groups = [("all runs", [("all", [worst_rms(res) for _, res in rows if res["status"] == "ok"], len(rows))])]
     return plot_sweep(plan.name, groups, out)
+
+
+def bounds_text(st: dict) -> str:
+    """The p90's bounds for the summary line: ``[95 % bounds L..U]``, ``?`` for a side the runs are too few for."""
+    lo, up = st.get("p90_worst_rms_bounds_m") or (None, None)
+    if lo is None and up is None:
+        return f"[{100 * P90_CONFIDENCE:g} % bounds: too few runs]"
+    return f"[{100 * P90_CONFIDENCE:g} % bounds {quantile_text(lo) if lo is not None else '?'}..{quantile_text(up) if up is not None else '?'}]"
 
 
 def quantile_text(x) -> str:

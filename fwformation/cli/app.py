@@ -320,7 +320,8 @@ def cmd_sweep(args) -> int:
 
     from fwformation.backends import SIM_BACKENDS as BACKENDS
     from fwformation.config.scenario import ScenarioError, resolve_scenario_path
-    from fwformation.analysis.sweep import SweepError, make_plan, pending_runs, quantile_text, run_tasks, write_outputs
+    from fwformation.analysis.sweep import (SweepError, bounds_text, make_plan, pending_runs, quantile_text, run_tasks,
+                                            write_outputs)
 
     t0 = time.perf_counter()
     if args.backend not in BACKENDS:
@@ -421,11 +422,11 @@ def cmd_sweep(args) -> int:
         for key, per in summary["by_parameter"].items():
             for val, st in per.items():
                 print(f"  {key}={val}: worst-follower RMS median {quantile_text(st['median_worst_rms_m'])} m, "
-                      f"p90 {quantile_text(st['p90_worst_rms_m'])} m ({st['ok']}/{st['runs']} ok)")
+                      f"p90 {quantile_text(st['p90_worst_rms_m'])} m {bounds_text(st)} ({st['ok']}/{st['runs']} ok)")
         if not summary["by_parameter"]:
             st = summary["worst_rms_m"]
             print(f"  worst-follower RMS median {quantile_text(st['median_worst_rms_m'])} m, p90 {quantile_text(st['p90_worst_rms_m'])} m "
-                  f"({st['ok']}/{st['runs']} ok)")
+                  f"{bounds_text(st)} ({st['ok']}/{st['runs']} ok)")
         print(printable(f"outputs: {out}/ ({', '.join(sorted(p.name for p in out.iterdir() if not p.name.startswith('.')))})"))
     finally:
         lock.release()

@@ -83,6 +83,10 @@ def test_2x2x2_sweep_on_dask_then_a_rerun_does_nothing_new(capsys, tmp_path):
     worst = sorted(float(r["worst_pos_err_rms_m"]) for r in rows if r["controller.kp"] == "0.5")
     assert kp["0.5"]["median_worst_rms_m"] == pytest.approx(np.median(worst))
     assert kp["0.5"]["p90_worst_rms_m"] == pytest.approx(np.percentile(worst, 90))
+    # four runs: the p90's 95 % lower bound is the 2nd smallest (P(Binomial(4, 0.9) >= 2) = 0.9963, >= 3: 0.9477),
+    # and there is no upper bound (1 - 0.9**4 < 0.95)
+    assert kp["0.5"]["p90_worst_rms_bounds_m"] == [pytest.approx(worst[1]), None]
+    assert "[95 % bounds" in stdout and "..?]" in stdout
     for name in ("box_controller_kp.png", "cdf_controller_kp.png", "box_agents_1_offset_0.png", "cdf_agents_1_offset_0.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert name in summary["plots"]
