@@ -20,8 +20,11 @@ same formation in every weather and for every inner loop):
   level sinusoidal S-turn (time-varying twist; peak bank 10-30 % of the limit,
   period 30-60 s), at a speed in the middle of the envelope;
 * drawn again until ``fwformation check --backend jsbsim`` finds every slot
-  feasible with no thin margin (every slot's airspeed, wind included, more
-  than 5 % inside the envelope, bank and climb within 80 %);
+  feasible with no thin margin in calm air (every slot's airspeed more than
+  5 % inside the envelope, bank and climb within 80 %); in the crosswind each
+  formation is checked again in its wind (a slot's airspeed moves round the
+  turn), and one the check calls infeasible there is not flown: it is counted
+  apart (``+N infeasible`` in the table's runs) and left out of the statistics;
 * ``kp 0.5, ka 0.3``, 80 s at dt = 0.01 s, JSBSim at 100 Hz, seeded initial
   errors (2 m per axis, 1-3 deg).
 
@@ -216,14 +219,24 @@ def fly(task: dict) -> dict:
     if task.get("overrides"):
         _override_airframes(task["overrides"])
     t0 = time.perf_counter()
+    head = {k: task[k] for k in ("airframe", "weather", "inner_loop", "case", "kind", "label")}
+    if task["kind"] != "named" and task["inner_loop"] != "kinematic" and any(scn.environment.wind_ned_mps):
+        # drawn feasible in calm air; in a steady wind a slot's airspeed moves round the turn (downwind slower):
+        # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart
+        from fwformation.backends.jsbsim.airframe import envelope_report
+
+        rep = envelope_report(scn)
+        if not rep.feasible:
+            why = next((f"{a.id}: {p}" for a in rep.agents for p in a.problems), "infeasible")
+            return {**head, "agents": scn.dag.n, "status": "infeasible", "message": why, "t_end_s": 0.0,
+                    "worst_rms_2nd_half_m": None, "worst_time_to_1m_s": None, "wall_s": time.perf_counter() - t0}
     # "kinematic": the same formation on the paper's kinematic model, the floor the controller itself leaves
     rec = simulate(scn, get_backend("kinematic" if task["inner_loop"] == "kinematic" else "jsbsim"))
     m = follower_metrics(rec)
     fol = [v for k, v in m.items() if v["role"] == "follower"]
     rms = [v["pos_err_rms_2nd_half_m"] for v in fol]
     t1 = [v["time_to_1m_s"] for v in fol]
-    return {**{k: task[k] for k in ("airframe", "weather", "inner_loop", "case", "kind", "label")},
-            "agents": scn.dag.n, "status": rec.status, "message": rec.message,
+    return {**head, "agents": scn.dag.n, "status": rec.status, "message": rec.message,
             "t_end_s": float(rec.t[-1]) if rec.n_rows else 0.0,
             "worst_rms_2nd_half_m": max(rms) if rec.status == "ok" and all(r is not None for r in rms) else None,
             "worst_time_to_1m_s": None if rec.status != "ok" or any(t is None for t in t1) else max(t1),
@@ -256,6 +269,7 @@ def _stats(rows):
     bounds = quantile_bounds(rms, 0.9, CONFIDENCE) if len(rms) else None
     return {
         "runs": len(rows), "faults": sum(r["status"] == "fault" for r in rows),
+        "infeasible": sum(r["status"] == "infeasible" for r in rows),
         "median_m": float(np.median(rms)) if len(rms) else None,
         "p90_m": float(np.percentile(rms, 90)) if len(rms) else None,
         "p90_lower_m": bounds.lower if bounds else None, "p90_upper_m": bounds.upper if bounds else None,
@@ -304,7 +318,8 @@ def table(results, loops) -> str:
         label = "(no weather)" if loop == "kinematic" else w
         lo, up = st["p90_lower_m"], st["p90_upper_m"]
         bnd = "-" if not st["rms_m"] else f"{_fmt(lo, '.2f', '')} .. {_fmt(up, '.2f', '') if up is not None else '?'} m"
-        lines.append(f"| {af} | {label} | `{loop}` | {st['runs']} | {_fmt(st['median_m'])} | {_fmt(st['p90_m'])} | {bnd} | "
+        runs = f"{st['runs'] - st['infeasible']} (+{st['infeasible']} infeasible)" if st["infeasible"] else st["runs"]
+        lines.append(f"| {af} | {label} | `{loop}` | {runs} | {_fmt(st['median_m'])} | {_fmt(st['p90_m'])} | {bnd} | "
                      f"**{_fmt(st['max_m'])}** | {st['faults']} | {_fmt(st['t1m_median_s'], '.1f', ' s')} / "
                      f"{_fmt(st['t1m_max_s'], '.1f', ' s')} | {goal_text(w, loop, st)} |")
     lines += ["", f"(The p90's bounds are distribution-free one-sided {100 * CONFIDENCE:g} % confidence bounds from the order "

@@ -389,6 +389,16 @@ def _reference_poses(scn, ts) -> np.ndarray:
     return out
 
 
+def _beyond_text(value: float, bound: float) -> str:
+    """``value`` (beyond ``bound``) to one decimal, or to as many as it takes not to read as the bound itself
+    (17.97 below 18 is "17.97", not "18.0")."""
+    for digits in (1, 2, 3, 4):
+        text = f"{value:.{digits}f}"
+        if float(text) != round(bound, digits):
+            return text
+    return f"{value:.10g}"
+
+
 def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
     """Add a 6-DOF airframe's envelope to a check: speed, load factor, bank, climb and descent rates.
 
@@ -451,8 +461,8 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
         airspeed = "airspeed" if np.any(wind) else "speed"
         checks, thin = [], []
         lo, hi = (float(b) for b in lim.get("airspeed_envelope_mps", (0.0, np.inf)))
-        checks.append(('lo', Va < lo, lambda i: f"{airspeed} {Va[i]:.1f} m/s below the airframe's {lo:g} m/s"))
-        checks.append(('hi', Va > hi, lambda i: f"{airspeed} {Va[i]:.1f} m/s above the airframe's {hi:g} m/s"))
+        checks.append(('lo', Va < lo, lambda i: f"{airspeed} {_beyond_text(Va[i], lo)} m/s below the airframe's {lo:g} m/s"))
+        checks.append(('hi', Va > hi, lambda i: f"{airspeed} {_beyond_text(Va[i], hi)} m/s above the airframe's {hi:g} m/s"))
         near_lo = (Va >= lo) & (Va < lo * (1.0 + SPEED_MARGIN))
         near_hi = (Va <= hi) & (Va > hi * (1.0 - SPEED_MARGIN))
         thin.append(('lo', near_lo, Va, np.argmin, lambda i: f"{airspeed} {Va[i]:.2f} m/s is within {100 * SPEED_MARGIN:g} % of the "

@@ -147,3 +147,12 @@ def test_check_cli_prints_the_margin_and_the_controller_limits(capsys):
 
     rep = json.loads(out)
     assert code == 0 and rep["agents"][4]["warnings"] and rep["agents"][4]["envelope_limits"][1] == 18.0
+
+
+def test_a_speed_just_beyond_the_envelope_never_reads_as_the_bound_itself():
+    from fwformation.formation.ideal import _beyond_text
+
+    assert _beyond_text(16.3, 18.0) == "16.3"
+    assert _beyond_text(17.97, 18.0) == "17.97"  # "18.0 m/s below the airframe's 18 m/s" was what check said
+    assert _beyond_text(38.004, 38.0) == "38.004"
+    assert _beyond_text(17.99999, 18.0) == "17.99999"

@@ -1,0 +1,38 @@
+"""tools/robustness.py: a formation infeasible in the crosswind is not flown, and the table says so."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+
+pytestmark = pytest.mark.jsbsim
+
+
+@pytest.fixture(scope="module")
+def rb():
+    sys.path.insert(0, str(TOOLS))
+    try:
+        import robustness
+    finally:
+        sys.path.remove(str(TOOLS))
+    return robustness
+
+
+def test_a_formation_infeasible_in_the_crosswind_is_counted_apart(rb):
+    # seed 0, Aerosonde case 22: a helix feasible in calm air, where 5 m/s of wind from the east takes F1's slot below
+    # 18 m/s through the air downwind at t = 44.8 s (`check --backend jsbsim` in that wind says so)
+    data = rb.random_scenario([0, 0, 22], "aerosonde", "helix", 80.0)
+    task = {"data": data, "airframe": "aerosonde", "inner_loop": "energy", "field": "coherent", "case": 22,
+            "kind": "helix", "label": "aerosonde-22", "ka": None}
+    cw = rb.fly({**task, "weather": "crosswind"})
+    assert cw["status"] == "infeasible" and cw["t_end_s"] == 0.0 and cw["worst_rms_2nd_half_m"] is None
+    assert cw["message"].startswith("F1: 6-DOF: airspeed 17.") and "below the airframe's 18 m/s" in cw["message"], cw
+    calm = rb.fly({**task, "data": {**data, "duration": 4.0}, "weather": "calm"})  # flown (a short run of it)
+    assert calm["status"] == "ok" and calm["t_end_s"] == pytest.approx(4.0) and calm["worst_rms_2nd_half_m"] > 0
+    ok = {**calm, "weather": "crosswind", "case": 0}
+    row = next(x for x in rb.table([cw, ok], ["energy"]).splitlines() if "| crosswind |" in x)
+    assert "| 1 (+1 infeasible) |" in row, row
