@@ -411,8 +411,8 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
     faster than the airframe's full-power climb rate at that airspeed
     (:func:`fwformation.formation.envelope.climb_rate_limit`) and descend no
     faster than it can at idle without gaining speed, at that airspeed (the
-    kinematic model holds the speed in a dive, a glider cannot). Problems name the time and the
-    reference segment.
+    kinematic model holds the speed in a dive, a glider cannot). Problems name the worst point of
+    each violation (its value, time and reference segment).
 
     Margins that hold but are thin become ``warnings`` with the numbers: an
     airspeed within 5 % of an envelope edge, a bank beyond 80 % of the bank
@@ -461,8 +461,8 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
         airspeed = "airspeed" if np.any(wind) else "speed"
         checks, thin = [], []
         lo, hi = (float(b) for b in lim.get("airspeed_envelope_mps", (0.0, np.inf)))
-        checks.append(('lo', Va < lo, lambda i: f"{airspeed} {_beyond_text(Va[i], lo)} m/s below the airframe's {lo:g} m/s"))
-        checks.append(('hi', Va > hi, lambda i: f"{airspeed} {_beyond_text(Va[i], hi)} m/s above the airframe's {hi:g} m/s"))
+        checks.append(('lo', Va < lo, lo - Va, lambda i: f"{airspeed} {_beyond_text(Va[i], lo)} m/s below the airframe's {lo:g} m/s"))
+        checks.append(('hi', Va > hi, Va - hi, lambda i: f"{airspeed} {_beyond_text(Va[i], hi)} m/s above the airframe's {hi:g} m/s"))
         near_lo = (Va >= lo) & (Va < lo * (1.0 + SPEED_MARGIN))
         near_hi = (Va <= hi) & (Va > hi * (1.0 - SPEED_MARGIN))
         thin.append(('lo', near_lo, Va, np.argmin, lambda i: f"{airspeed} {Va[i]:.2f} m/s is within {100 * SPEED_MARGIN:g} % of the "
@@ -471,29 +471,31 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
                      f"envelope's maximum {hi:g} m/s ({100 * (1 - Va[i] / hi):.1f} % below it)"))
         if "max_load_factor" in lim:
             nmax = float(lim["max_load_factor"])
-            checks.append(('n', n > nmax, lambda i: f"load factor {n[i]:.2f} above {nmax:g}"))
+            checks.append(('n', n > nmax, n - nmax, lambda i: f"load factor {n[i]:.2f} above {nmax:g}"))
         if "max_bank_rad" in lim:
             bmax = float(lim["max_bank_rad"])
             ab = np.abs(bank)
-            checks.append(('bank', ab > bmax, lambda i: f"bank {np.degrees(bank[i]):.0f} deg beyond {np.degrees(bmax):.0f} deg"))
+            checks.append(('bank', ab > bmax, ab - bmax, lambda i: f"bank {np.degrees(bank[i]):.0f} deg beyond {np.degrees(bmax):.0f} deg"))
             thin.append(('bank', (ab <= bmax) & (ab > BANK_MARGIN * bmax), ab, np.argmax,
                          lambda i: f"bank {np.degrees(ab[i]):.1f} deg is beyond {100 * BANK_MARGIN:g} % of the "
                          f"{np.degrees(bmax):.0f} deg limit ({100 * ab[i] / bmax:.0f} %)"))
         if "max_climb_rate_mps" in lim or lim.get("climb_rate_table"):
             cmax = climb_rate_limit(lim, Va)
-            checks.append(('climb', climb > cmax, lambda i: f"climb rate {climb[i]:.1f} m/s above the {cmax[i]:.3g} m/s full power gives"))
+            checks.append(('climb', climb > cmax, climb - cmax, lambda i: f"climb rate {climb[i]:.1f} m/s above the {cmax[i]:.3g} m/s full power gives"))
             frac = climb / np.maximum(cmax, 1e-9)
             thin.append(('climb', (climb <= cmax) & (frac > CLIMB_MARGIN), frac, np.argmax,
                          lambda i: f"climb rate {climb[i]:.2f} m/s is beyond {100 * CLIMB_MARGIN:g} % of the "
                          f"{cmax[i]:.3g} m/s full power gives at {Va[i]:.1f} m/s ({100 * frac[i]:.0f} %)"))
         if "max_descent_rate_mps" in lim or lim.get("descent_rate_table"):
             dmax = climb_rate_limit(lim, Va, "descent")
-            checks.append(('descent', -climb > dmax, lambda i: f"descent rate {-climb[i]:.1f} m/s above the {dmax[i]:.3g} m/s it can hold its speed in (idle glide)"))
+            checks.append(('descent', -climb > dmax, -climb - dmax, lambda i: f"descent rate {-climb[i]:.1f} m/s above the {dmax[i]:.3g} m/s it can hold its speed in (idle glide)"))
         broken = set()
-        for key, bad, say in checks:
+        for key, bad, excess, say in checks:
             if np.any(bad):
                 broken.add(key)
-                i = int(np.argmax(bad))
+                # the worst point (not the first crossing, where the value is the bound itself)
+                idx = np.flatnonzero(bad)
+                i = int(idx[np.argmax(excess[idx])])
                 ac.problems.append(f"6-DOF: {say(i)} at t = {ts[i]:g} s (reference segment {segment_of(ts[i])})")
         for key, near, value, worst, say in thin:
             if key not in broken and np.any(near):

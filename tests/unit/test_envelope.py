@@ -126,12 +126,15 @@ def test_speed_margin_on_the_near_stall_case_and_with_wind(tmp_path):
     assert f4.feasible and rep.feasible
     assert f4.warnings == [f4.warnings[0]] and "speed 18.20 m/s is within 5 % of the envelope's minimum 18 m/s (1.1 % above it)" in f4.warnings[0]
     assert not any(a.warnings for a in rep.agents[:4])
-    # a steady 2 m/s wind: on the circle the slot meets it as a tailwind, its airspeed 16.3 m/s is below the envelope
+    # a steady 2 m/s wind: on the circle the slot meets it as a tailwind, its airspeed is below the envelope; the
+    # problem names the worst point, the slot heading downwind: 18.20 - 2 = 16.2 m/s (not the first sample below 18)
     import dataclasses
 
     s = dataclasses.replace(scn, environment=dataclasses.replace(scn.environment, wind_ned_mps=(2.0, 0.0, 0.0)))
     a = _margins(s).agents[4]
-    assert any("airspeed 16.3 m/s below the airframe's 18 m/s" in p for p in a.problems), a.problems
+    assert any("airspeed 16.2 m/s below the airframe's 18 m/s" in p for p in a.problems), a.problems
+    s3 = dataclasses.replace(scn, environment=dataclasses.replace(scn.environment, wind_ned_mps=(0.0, 3.0, 0.0)))
+    assert any("airspeed 15.2 m/s below the airframe's 18 m/s" in p for p in _margins(s3).agents[4].problems)
     # ... and the other slots only come closer to the edge: F2 (20.3 m/s) then needs 18.29 m/s of airspeed
     assert any("airspeed 18.29 m/s is within 5 %" in w for w in _margins(s).agents[2].warnings), _margins(s).agents[2].warnings
 
