@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
+import helpers  # noqa: F401  - puts tools/ on sys.path
+import robustness
 
 pytestmark = pytest.mark.jsbsim
 
 
 @pytest.fixture(scope="module")
 def rb():
-    sys.path.insert(0, str(TOOLS))
-    try:
-        import robustness
-    finally:
-        sys.path.remove(str(TOOLS))
     return robustness
 
 

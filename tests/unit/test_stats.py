@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,11 +100,8 @@ def test_bad_arguments_raise(args):
 
 
 def test_the_robustness_table_states_the_verdicts():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
-    try:
-        import robustness
-    finally:
-        sys.path.pop(0)
+    import helpers  # noqa: F401  - puts tools/ on sys.path
+    import robustness
 
     def rows(weather, values, status="ok"):
         return [{"airframe": "J3Cub", "weather": weather, "inner_loop": "energy", "kind": "helix", "case": i,
