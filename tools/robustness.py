@@ -2,8 +2,9 @@
 """How well the 6-DOF formation holds on formations nobody tuned for: a seeded robustness benchmark.
 
     python tools/robustness.py [--cases N] [--airframes A,B] [--weather W,...] [--inner-loop L,...]
-                               [--field jsbsim] [--workers 2] [--duration 80] [--seed 0]
+                               [--field jsbsim] [--workers 2] [--duration 80] [--seed 0 | --seed 5,6,7,8]
                                [--json FILE] [--write-docs docs/flight_control.md] [--named]
+    python tools/robustness.py --pool A.json B.json     # the table of earlier --json outputs together
 
 For every airframe (default ``aerosonde, c172p, J3Cub``) it draws ``N`` random
 formations inside the airframe's envelope (:func:`random_scenario`, seeded:
@@ -41,6 +42,12 @@ in a fault, and the worst follower's time to 1 m (the first time after which
 its error stays below 1 m; median and max, ``never`` when some follower never
 stays below it). ``--named`` adds the cases of ``tools/cases/`` (the
 near-stall case with ``ka 1.0`` and ``0.3``) and ``paper_5_helix``.
+
+Each row gives the p90's distribution-free 95 % bounds and issue 14's goal
+for its weather (:data:`GOALS`) with a verdict, ``holds``, ``fails`` or
+``open`` (:mod:`fwformation.analysis.stats`). Several seeds (``--seed
+5,6,7,8``) pool their formations in one table; ``--pool`` tables earlier
+``--json`` outputs together and refuses a formation counted twice.
 
 The runs go to ``--workers`` processes (default 2). ``--write-docs FILE``
 replaces the table between ``<!-- robustness:begin -->`` and
@@ -220,6 +227,8 @@ def fly(task: dict) -> dict:
         _override_airframes(task["overrides"])
     t0 = time.perf_counter()
     head = {k: task[k] for k in ("airframe", "weather", "inner_loop", "case", "kind", "label")}
+    if "seed" in task:
+        head["seed"] = task["seed"]
     if task["kind"] != "named" and task["inner_loop"] != "kinematic" and any(scn.environment.wind_ned_mps):
         # drawn feasible in calm air; in a steady wind a slot's airspeed moves round the turn (downwind slower):
         # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart
@@ -357,6 +366,29 @@ def write_docs(path: Path, text: str) -> None:
     path.write_text(f"{head}{DOC_BEGIN}\n{text}\n{DOC_END}{tail}", encoding="utf-8")
 
 
+def _pool(files, args) -> int:
+    """``--pool``: the table of several ``--json`` outputs' results together (the same formation twice is refused)."""
+    results, seen, loops = [], set(), []
+    for f in files:
+        try:
+            doc = json.loads(Path(f).read_text())
+            rows = doc["results"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"error: {f}: not a robustness --json output ({e})")
+        seed = doc.get("args", {}).get("seed")
+        for r in rows:
+            key = (r.get("seed", seed), r["airframe"], r["weather"], r["inner_loop"], r["case"], r["kind"])
+            if key in seen and r["kind"] != "named":
+                raise SystemExit(f"error: {f}: {r['label']} ({r['weather']}, {r['inner_loop']}, seed {key[0]}) is "
+                                 "in an earlier file too: the same formation counted twice")
+            seen.add(key)
+            results.append(r)
+            if r["inner_loop"] not in loops:
+                loops.append(r["inner_loop"])
+    print(table(results, loops) + f"\n\n({len(results)} runs pooled from {', '.join(files)})")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--cases", type=int, default=12, help="random formations per airframe (default 12)")
@@ -368,7 +400,7 @@ def main(argv=None) -> int:
                     help="the turbulence field: coherent (one field for the whole formation, the default) or jsbsim "
                     "(JSBSim's own Dryden, independent per aircraft)")
     ap.add_argument("--duration", type=float, default=80.0)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", default="0", help="the seed, or several comma-separated (5,6,7,8): their formations pooled")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
     ap.add_argument("--override", metavar="JSON", help='for experiments: airframe data changed in every run, '
@@ -382,8 +414,18 @@ def main(argv=None) -> int:
                     help="fly airframe NAME's formations with the data in FILE (e.g. a `fwformation tune` output), "
                     "to compare it with NAME's own on the same formations; repeatable")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--pool", nargs="+", metavar="FILE", help="print the table of earlier --json outputs pooled "
+                    "(e.g. two seeds' runs), flying nothing")
     ap.add_argument("--write-docs", metavar="FILE", help="put the table into FILE between the robustness markers")
     args = ap.parse_args(argv)
+    if args.pool:
+        return _pool(args.pool, args)
+    try:
+        seeds = [int(x) for x in args.seed.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seed: integers, comma-separated, got {args.seed!r}")
+    if not seeds:
+        ap.error("--seed: at least one seed")
     airframes = [a for a in args.airframes.split(",") if a]
     weather = [w for w in args.weather.split(",") if w]
     loops = [x for x in args.inner_loop.split(",") if x]
@@ -396,16 +438,17 @@ def main(argv=None) -> int:
     order = [(ai, af) for ai, af in enumerate(AIRFRAMES) if af in airframes]
     order += [(len(AIRFRAMES) + others.index(af), af) for af in airframes if af not in AIRFRAMES]
     tasks = []
-    for ai, af in order:
+    for seed, (ai, af) in ((seed, x) for x in order for seed in seeds):
         for i in range(args.cases):
             kind = "helix" if i % 2 == 0 else "sturn"
-            data = random_scenario([args.seed, ai, i], af, kind, args.duration)
+            data = random_scenario([seed, ai, i], af, kind, args.duration)
+            label = f"{af}-{i}" if len(seeds) == 1 else f"{af}-s{seed}-{i}"
             for w in weather:
                 for loop in loops:
                     if loop == "kinematic" and w != weather[0]:
                         continue  # the kinematic model flies no weather: once is enough
                     tasks.append({"data": data, "airframe": af, "weather": w, "inner_loop": loop, "field": args.field,
-                                  "case": i, "kind": kind, "label": f"{af}-{i}", "ka": args.ka})
+                                  "case": i, "seed": seed, "kind": kind, "label": label, "ka": args.ka})
     if args.named:
         tasks += _named_tasks(loops, args.field, args.duration)
     swap = dict(item.split("=", 1) for item in args.data)

@@ -29,3 +29,25 @@ def test_a_formation_infeasible_in_the_crosswind_is_counted_apart(rb):
     ok = {**calm, "weather": "crosswind", "case": 0}
     row = next(x for x in rb.table([cw, ok], ["energy"]).splitlines() if "| crosswind |" in x)
     assert "| 1 (+1 infeasible) |" in row, row
+
+
+def _doc(path, seed, values, weather="moderate"):
+    import json
+
+    rows = [{"airframe": "J3Cub", "weather": weather, "inner_loop": "energy", "case": i, "kind": "helix",
+             "label": f"J3Cub-{i}", "status": "ok", "worst_rms_2nd_half_m": v, "worst_time_to_1m_s": 9.0}
+            for i, v in enumerate(values)]
+    path.write_text(json.dumps({"args": {"seed": seed}, "results": rows}))
+    return str(path)
+
+
+def test_pool_tables_several_outputs_and_refuses_a_formation_twice(rb, tmp_path, capsys):
+    a = _doc(tmp_path / "a.json", 0, [0.1 * (i + 1) for i in range(20)])
+    b = _doc(tmp_path / "b.json", "5,6", [2.0 + 0.1 * i for i in range(10)])
+    assert rb.main(["--pool", a, b]) == 0
+    row = next(x for x in capsys.readouterr().out.splitlines() if "| moderate |" in x)
+    # 30 values: 0.1..2.0 and 2.0..2.9; the 90th percentile's upper bound at 30 cases is the largest (1 - 0.9^30 =
+    # 0.958, with 29 of 30 below: 0.816), and the lower bound the 24th smallest (P(B >= 24) = 0.974, >= 25: 0.927)
+    assert "| 30 |" in row and "**2.900 m**" in row and "2.30 .. 2.90 m" in row, row
+    with pytest.raises(SystemExit, match="counted twice"):
+        rb.main(["--pool", a, a])
