@@ -377,7 +377,9 @@ def _pool(files, args) -> int:
             raise SystemExit(f"error: {f}: not a robustness --json output ({e})")
         seed = doc.get("args", {}).get("seed")
         for r in rows:
-            key = (r.get("seed", seed), r["airframe"], r["weather"], r["inner_loop"], r["case"], r["kind"])
+            s = r.get("seed", seed)
+            s = int(s) if isinstance(s, str) and s.strip().isdigit() else s  # a one-seed run's args say "0"
+            key = (s, r["airframe"], r["weather"], r["inner_loop"], r["case"], r["kind"])
             if key in seen and r["kind"] != "named":
                 raise SystemExit(f"error: {f}: {r['label']} ({r['weather']}, {r['inner_loop']}, seed {key[0]}) is "
                                  "in an earlier file too: the same formation counted twice")

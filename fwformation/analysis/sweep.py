@@ -720,9 +720,9 @@ def _stats(results: list) -> dict:
     from fwformation.analysis.stats import quantile_bounds
 
     worst = [w for w in (worst_rms(r) for r in results if r["status"] == "ok") if w is not None]
-    worst = [w for w in worst if math.isfinite(w)]
     counts = {s: sum(1 for r in results if r["status"] == s) for s in STATUSES}
-    b = quantile_bounds(worst, 0.9, P90_CONFIDENCE)
+    # (a non-finite value, which the metrics never give, leaves the bounds unknown rather than dropped from them)
+    b = quantile_bounds(worst, 0.9, P90_CONFIDENCE) if all(math.isfinite(w) for w in worst) else None
     return {
         "runs": len(results),
         **counts,
@@ -730,7 +730,7 @@ def _stats(results: list) -> dict:
         "p90_worst_rms_m": _percentile(worst, 90),
         # distribution-free one-sided bounds on the p90 of the distribution the runs were drawn from (None: too
         # few runs for that side; an upper bound at 95 % needs 29)
-        "p90_worst_rms_bounds_m": [b.lower, b.upper],
+        "p90_worst_rms_bounds_m": [b.lower, b.upper] if b else [None, None],
         "max_worst_rms_m": max(worst) if worst else None,
     }
 

@@ -51,3 +51,7 @@ def test_pool_tables_several_outputs_and_refuses_a_formation_twice(rb, tmp_path,
     assert "| 30 |" in row and "**2.900 m**" in row and "2.30 .. 2.90 m" in row, row
     with pytest.raises(SystemExit, match="counted twice"):
         rb.main(["--pool", a, a])
+    # a one-seed run's rows carry the seed, an older output's only its args ("0" or 0): the same formation either way
+    c = _doc(tmp_path / "c.json", "0", [0.5])
+    with pytest.raises(SystemExit, match="counted twice"):
+        rb.main(["--pool", a, c])
