@@ -859,6 +859,13 @@ def _reference_altitude_m(scn):
     return float(np.mean(hs)), float(np.min(hs)), float(np.max(hs))
 
 
+def scenario_turbulence(scn) -> tuple[TurbulenceParams | None, float]:
+    """The turbulence a scenario's coherent field is built with, and the altitude (m) it is taken at: the
+    reference's mean over the run (``(None, altitude)`` without turbulence)."""
+    h_mean = _reference_altitude_m(scn)[0]
+    return turbulence_params(scn.environment, h_mean), h_mean
+
+
 def turbulence_params(env, altitude_m: float) -> TurbulenceParams | None:
     """The field's parameters from a scenario's environment at an altitude (None: no turbulence)."""
     if env.turbulence == "none":

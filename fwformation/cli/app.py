@@ -215,6 +215,7 @@ def cmd_check(args) -> int:
     from fwformation.config.userdata import printable
 
     print(printable(f"scenario {scn.name} ({scn.source}): {scn.dag.n} agents, {len(scn.dag.levels)} levels, {kind}"))
+    gust_text = _gust_text(scn) if args.backend == "jsbsim" else (lambda margin: "")
     print(f"{'agent':<8}{'parents':<12}{'|p_bar| m':>10}{'c2 m':>9}{'Thm2':>6}{'v_req m/s':>16}{'|w|_req':>9}  limits")
     for a in rep.agents:
         c2 = "-" if a.c2_m is None else ("inf" if a.c2_m == float("inf") else f"{a.c2_m:.2f}")
@@ -227,6 +228,10 @@ def cmd_check(args) -> int:
         if a.envelope_limits:
             el = a.envelope_limits
             print(f"    6-DOF controller limits (airframe envelope): |w|<={el[0]:.3g}, v in [{el[1]:g}, {el[2]:g}]")
+        if a.climb_margin_mps is not None or a.descent_margin_mps is not None:
+            cm, dm = a.climb_margin_mps, a.descent_margin_mps
+            print("    6-DOF power margins (least over the run): climb " + ("-" if cm is None else f"{cm:.2f} m/s" + gust_text(cm))
+                  + ", descent " + ("-" if dm is None else f"{dm:.2f} m/s" + gust_text(dm)))
         for warn in a.warnings:
             print(f"    WARNING: {warn}")
         for prob in a.problems:
@@ -238,6 +243,20 @@ def cmd_check(args) -> int:
         return EXIT_OK
     print("infeasible")
     return EXIT_INFEASIBLE
+
+
+def _gust_text(scn):
+    """For ``check --backend jsbsim`` in turbulence: a climb margin against the vertical gusts' RMS, and a header
+    line naming it; no text in calm air."""
+    from fwformation.backends.atmosphere import scenario_turbulence
+
+    params, h = scenario_turbulence(scn)
+    if params is None:
+        return lambda margin: ""
+    sw = params.sigma_w_mps
+    print(f"turbulence: {scn.environment.turbulence}, vertical gusts' RMS sigma_w {sw:.2f} m/s at the reference's "
+          f"mean altitude {h:.0f} m (the power margins below in its units)")
+    return lambda margin: f" ({margin / sw:.2f} sigma_w)"
 
 
 def _progress_bar(total: int, mode: str, unit: str = "step"):

@@ -235,6 +235,10 @@ class AgentCheck:
     warnings: list = field(default_factory=list)
     #: the saturation limits the 6-DOF run's controller uses (alpha, v_lo, v_hi), from the airframe's envelope
     envelope_limits: tuple | None = None
+    #: the least power margins over the run (m/s; ``check --backend jsbsim``, None without the airframe's tables):
+    #: the full-power climb at the slot's airspeed less the slot's climb, the idle descent less its descent
+    climb_margin_mps: float | None = None
+    descent_margin_mps: float | None = None
 
     @property
     def feasible(self) -> bool:
@@ -292,6 +296,8 @@ class CheckReport:
                     "problems": list(a.problems),
                     "warnings": list(a.warnings),
                     "envelope_limits": list(a.envelope_limits) if a.envelope_limits else None,
+                    "climb_margin_mps": a.climb_margin_mps,
+                    "descent_margin_mps": a.descent_margin_mps,
                     "feasible": a.feasible,
                 }
                 for a in self.agents
@@ -414,6 +420,11 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
     kinematic model holds the speed in a dive, a glider cannot). Problems name the worst point of
     each violation (its value, time and reference segment).
 
+    Each agent's least climb and descent margins over the run (``climb_margin_mps``,
+    ``descent_margin_mps``: the full-power climb at the slot's airspeed less the slot's climb, the
+    idle descent less its descent) are kept: in turbulence they are what the vertical gusts take
+    (docs/flight_control.md, round 6: the climb margin predicts the random formations' errors).
+
     Margins that hold but are thin become ``warnings`` with the numbers: an
     airspeed within 5 % of an envelope edge, a bank beyond 80 % of the bank
     limit, a climb beyond 80 % of the full-power climb
@@ -481,6 +492,7 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
                          f"{np.degrees(bmax):.0f} deg limit ({100 * ab[i] / bmax:.0f} %)"))
         if "max_climb_rate_mps" in lim or lim.get("climb_rate_table"):
             cmax = climb_rate_limit(lim, Va)
+            ac.climb_margin_mps = float(np.min(cmax - climb))
             checks.append(('climb', climb > cmax, climb - cmax, lambda i: f"climb rate {climb[i]:.1f} m/s above the {cmax[i]:.3g} m/s full power gives"))
             frac = climb / np.maximum(cmax, 1e-9)
             thin.append(('climb', (climb <= cmax) & (frac > CLIMB_MARGIN), frac, np.argmax,
@@ -488,6 +500,7 @@ def envelope_check(scn, report: CheckReport, limits_of) -> CheckReport:
                          f"{cmax[i]:.3g} m/s full power gives at {Va[i]:.1f} m/s ({100 * frac[i]:.0f} %)"))
         if "max_descent_rate_mps" in lim or lim.get("descent_rate_table"):
             dmax = climb_rate_limit(lim, Va, "descent")
+            ac.descent_margin_mps = float(np.min(dmax + climb))
             checks.append(('descent', -climb > dmax, -climb - dmax, lambda i: f"descent rate {-climb[i]:.1f} m/s above the {dmax[i]:.3g} m/s it can hold its speed in (idle glide)"))
         broken = set()
         for key, bad, excess, say in checks:

@@ -159,3 +159,39 @@ def test_a_speed_just_beyond_the_envelope_never_reads_as_the_bound_itself():
     assert _beyond_text(17.97, 18.0) == "17.97"  # "18.0 m/s below the airframe's 18 m/s" was what check said
     assert _beyond_text(38.004, 38.0) == "38.004"
     assert _beyond_text(17.99999, 18.0) == "17.99999"
+
+
+def test_power_margins_are_the_tables_less_the_slots_climb(tmp_path):
+    # a straight climb at 24 m/s, path angle asin(4.2 / 24): every slot climbs 4.2 m/s; with a constant 5 m/s
+    # full-power climb and 4 m/s idle descent the margins are 5 - 4.2 and 4 + 4.2
+    theta = math.degrees(math.asin(4.2 / 24.0))
+    rep = _margins(_scn(tmp_path, theta=theta))
+    for a in rep.agents:
+        assert a.climb_margin_mps == pytest.approx(0.8, abs=1e-9) and a.descent_margin_mps == pytest.approx(8.2, abs=1e-9)
+    # with a climb table the margin is the table at the slot's airspeed: 24 m/s on [20, 2] .. [30, 4] gives 2.8
+    table = {**AERO, "climb_rate_table": [[20.0, 2.0], [30.0, 4.0]]}
+    level = _margins(_scn(tmp_path), table)
+    assert level.agents[0].climb_margin_mps == pytest.approx(2.8, abs=1e-9)
+    assert level.to_dict()["agents"][0]["climb_margin_mps"] == level.agents[0].climb_margin_mps
+
+
+def test_check_cli_gives_the_margins_in_the_turbulences_units(capsys, tmp_path):
+    from fwformation.backends.atmosphere import mil_turbulence
+
+    assert "environment:" not in NEAR_STALL.read_text()
+    path = write(tmp_path, NEAR_STALL.read_text() + "\nenvironment: {turbulence: moderate}\n")
+    code, out, err = run_cli(capsys, "check", str(path), "--backend", "jsbsim")
+    assert code == 0, err
+    head = next(x for x in out.splitlines() if x.startswith("turbulence: moderate"))
+    h = float(head.split("mean altitude ")[1].split(" m")[0])
+    sw = mil_turbulence(h, "moderate").sigma_w_mps
+    assert f"sigma_w {sw:.2f} m/s" in head
+    lines = [x for x in out.splitlines() if "6-DOF power margins" in x]
+    assert lines
+    for x in lines:
+        cm = float(x.split("climb ")[1].split(" m/s")[0])
+        ratio = float(x.split("climb ")[1].split("(")[1].split(" sigma_w")[0])
+        assert ratio == pytest.approx(cm / sw, abs=0.01)  # both printed to two decimals
+    # calm: the margins, and no turbulence line
+    code, out, _ = run_cli(capsys, "check", str(NEAR_STALL), "--backend", "jsbsim")
+    assert "6-DOF power margins" in out and "sigma_w" not in out and "turbulence:" not in out
