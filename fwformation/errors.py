@@ -18,6 +18,7 @@ __all__ = [
     "AirframeError", "MavlinkError", "SweepError", "SimulationFault", "InputFileError", "YamlLimitError",
     "OutputDirBusy", "OutputError", "OutputFull",
     "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT", "EXIT_FAULT", "EXIT_INTERNAL", "EXIT_SIGINT", "EXIT_SIGTERM",
+    "EXIT_SIGPIPE",
 ]
 
 #: exit codes of every command (``fwformation run|check|sweep|vehicle``)
@@ -28,6 +29,7 @@ EXIT_FAULT = 3  # a fault during a run; the outputs up to then are written
 EXIT_INTERNAL = 4  # an unexpected internal failure (a bug)
 EXIT_SIGINT = 130  # interrupted by Ctrl-C (SIGINT); the outputs up to then are written
 EXIT_SIGTERM = 143  # terminated (SIGTERM); likewise
+EXIT_SIGPIPE = 141  # the standard output's reader went away (``fwformation check ... | head``); nothing more printed
 
 
 class FwformationError(Exception):

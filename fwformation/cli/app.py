@@ -7,7 +7,8 @@ included), 1 infeasible (``check`` only), 2 invalid input (one line
 (the rows up to then are written; a full disk included), 4 an internal
 error (a bug; ``FWFORMATION_DEBUG=1`` for the traceback), 130 stopped by
 SIGINT (Ctrl-C), 143 stopped by SIGTERM (likewise; a sweep keeps every
-finished run and resumes on the next call).
+finished run and resumes on the next call), 141 the standard output's reader
+went away (``| head``: nothing more is printed, and no error).
 
 Everything printed from user data goes through
 :func:`fwformation.config.userdata.printable` (no terminal escapes), and
@@ -25,7 +26,7 @@ import logging
 import os
 import sys
 
-from fwformation.errors import (EXIT_INFEASIBLE, EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_SIGINT,
+from fwformation.errors import (EXIT_INFEASIBLE, EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_SIGINT, EXIT_SIGPIPE,
                                 FwformationError, InputError)
 
 EXIT_INTERRUPTED = EXIT_SIGINT
@@ -510,6 +511,16 @@ def _main(argv=None) -> int:
     except FwformationError as exc:
         print(f"error: {printable(exc)}", file=sys.stderr)
         return getattr(exc, "exit_code", EXIT_INTERNAL)
+    except BrokenPipeError:
+        # the reader of the standard output went away (`| head`): it had what it wanted; no message, and the
+        # interpreter's own flush at exit pointed at /dev/null so that it does not raise again (the recipe of
+        # Python's signal module documentation, "Note on SIGPIPE")
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):  # a stdout without a file descriptor (captured)
+            pass
+        return EXIT_SIGPIPE
     except Exception as exc:  # an internal failure: one line, the traceback on request
         if os.environ.get("FWFORMATION_DEBUG"):
             raise

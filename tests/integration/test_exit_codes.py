@@ -1,7 +1,7 @@
 """The exit codes of docs/cli.md, case by case (issue 10, defect 6 and the table).
 
 0 ok, 1 infeasible (check), 2 invalid input (one line), 3 a fault during a run, 4 an internal
-error, 130 SIGINT, 143 SIGTERM (those two with real signals in test_stops.py).
+error, 130 SIGINT, 143 SIGTERM (those two with real signals in test_stops.py), 141 a reader that goes away.
 """
 
 from __future__ import annotations
@@ -143,3 +143,18 @@ def test_a_broken_aircraft_model_is_invalid_input(capsys, tmp_path, fake_aircraf
 def test_vehicle_bad_flags_are_exit_2(capsys, argv, words):
     code, _, err = run_cli(capsys, "vehicle", "--url", "udpout:127.0.0.1:9", *argv)
     assert code == 2 and words in _one_line(err), err
+
+
+def test_a_reader_that_goes_away_is_exit_141_and_no_error_line():
+    # `fwformation check paper_10_table1 | head -0`: the pipe's reader closes before a line is written; Python
+    # ignores SIGPIPE, so the write raises BrokenPipeError, which was "error: internal failure" with exit 4
+    import os
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "fwformation.cli", "check", "paper_10_table1"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=dict(os.environ, MPLBACKEND="Agg"))
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141, err
+    assert err == "", err
