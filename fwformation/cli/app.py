@@ -247,8 +247,9 @@ def cmd_check(args) -> int:
 
 
 def _gust_text(scn):
-    """For ``check --backend jsbsim`` in turbulence: a climb margin against the vertical gusts' RMS, and a header
-    line naming it; no text in calm air."""
+    """For ``check --backend jsbsim``: in turbulence, print a line naming the vertical gusts' RMS ``sigma_w`` and
+    return the text that gives a margin (m/s) in its units, ``" (1.12 sigma_w)"``; in calm air, print nothing and
+    return an empty text."""
     from fwformation.backends.atmosphere import scenario_turbulence
 
     params, h = scenario_turbulence(scn)
