@@ -303,8 +303,12 @@ def goal_text(weather: str, loop: str, st: dict) -> str:
     p90's distribution-free bounds: ``holds``, ``fails``, or ``open`` when the cases do not decide it), and the max
     goal (``met`` or ``not met`` on these cases); ``-`` for the kinematic floor and a weather without a goal."""
     goal = GOALS.get(weather)
-    if goal is None or loop == "kinematic" or not st["rms_m"] or st["faults"]:
-        return "-" if goal is None or loop == "kinematic" else f"p90 <= {goal[0]:g} m: **fails** (a fault)"
+    if goal is None or loop == "kinematic":
+        return "-"
+    if st["faults"]:  # the issue's goals include "no fault in any run"
+        return f"p90 <= {goal[0]:g} m: **fails** ({st['faults']} fault{'s' if st['faults'] != 1 else ''})"
+    if not st["rms_m"]:
+        return "-"
     p90_goal, max_goal = goal
     out = f"p90 <= {p90_goal:g} m: **{goal_verdict(st['rms_m'], p90_goal, 0.9, CONFIDENCE)}**"
     if max_goal is not None:
@@ -366,23 +370,28 @@ def write_docs(path: Path, text: str) -> None:
     path.write_text(f"{head}{DOC_BEGIN}\n{text}\n{DOC_END}{tail}", encoding="utf-8")
 
 
-def _pool(files, args) -> int:
-    """``--pool``: the table of several ``--json`` outputs' results together (the same formation twice is refused)."""
+def _pool(files) -> int:
+    """``--pool``: the table of several ``--json`` outputs' results together (the same formation twice is refused);
+    2 with one line on standard error for a file that is not such an output."""
     results, seen, loops = [], set(), []
     for f in files:
         try:
             doc = json.loads(Path(f).read_text())
             rows = doc["results"]
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise SystemExit(f"error: {f}: not a robustness --json output ({e})")
-        seed = doc.get("args", {}).get("seed")
+            seed = doc.get("args", {}).get("seed")
+            for r in rows:
+                _ = (r["airframe"], r["weather"], r["inner_loop"], r["case"], r["kind"], r["label"], r["status"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            print(f"error: {f}: not a robustness --json output ({type(e).__name__}: {e})", file=sys.stderr)
+            return 2
         for r in rows:
             s = r.get("seed", seed)
             s = int(s) if isinstance(s, str) and s.strip().isdigit() else s  # a one-seed run's args say "0"
             key = (s, r["airframe"], r["weather"], r["inner_loop"], r["case"], r["kind"])
             if key in seen and r["kind"] != "named":
-                raise SystemExit(f"error: {f}: {r['label']} ({r['weather']}, {r['inner_loop']}, seed {key[0]}) is "
-                                 "in an earlier file too: the same formation counted twice")
+                print(f"error: {f}: {r['label']} ({r['weather']}, {r['inner_loop']}, seed {key[0]}) is in an earlier "
+                      "file too: the same formation counted twice", file=sys.stderr)
+                return 2
             seen.add(key)
             results.append(r)
             if r["inner_loop"] not in loops:
@@ -421,7 +430,7 @@ def main(argv=None) -> int:
     ap.add_argument("--write-docs", metavar="FILE", help="put the table into FILE between the robustness markers")
     args = ap.parse_args(argv)
     if args.pool:
-        return _pool(args.pool, args)
+        return _pool(args.pool)
     try:
         seeds = [int(x) for x in args.seed.split(",") if x.strip()]
     except ValueError:

@@ -49,9 +49,19 @@ def test_pool_tables_several_outputs_and_refuses_a_formation_twice(rb, tmp_path,
     # 30 values: 0.1..2.0 and 2.0..2.9; the 90th percentile's upper bound at 30 cases is the largest (1 - 0.9^30 =
     # 0.958, with 29 of 30 below: 0.816), and the lower bound the 24th smallest (P(B >= 24) = 0.974, >= 25: 0.927)
     assert "| 30 |" in row and "**2.900 m**" in row and "2.30 .. 2.90 m" in row, row
-    with pytest.raises(SystemExit, match="counted twice"):
-        rb.main(["--pool", a, a])
+    assert rb.main(["--pool", a, a]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1 and "counted twice" in err
     # a one-seed run's rows carry the seed, an older output's only its args ("0" or 0): the same formation either way
     c = _doc(tmp_path / "c.json", "0", [0.5])
-    with pytest.raises(SystemExit, match="counted twice"):
-        rb.main(["--pool", a, c])
+    assert rb.main(["--pool", a, c]) == 2
+    assert "counted twice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text", ["not json", "[1, 2]", '{"results": [{"airframe": "J3Cub"}]}', '{"args": 3}'])
+def test_pool_refuses_a_file_that_is_not_an_output_in_one_line(rb, tmp_path, capsys, text):
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    assert rb.main(["--pool", str(bad)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1 and err.startswith(f"error: {bad}: not a robustness --json output")

@@ -117,3 +117,7 @@ def test_the_robustness_table_states_the_verdicts():
     assert "p90 <= 0.5 m: **open**" in light and ".. ? m" in light
     # 48 cases: the upper bound is the 47th value, 0.05 m; the one 0.31 m case misses the max goal
     assert "p90 <= 0.1 m: **holds**; max <= 0.3 m: **not met**" in calm
+    # a fault fails the goal whatever the other runs say (the goals: "no fault in any run")
+    faulty = rows("moderate", np.linspace(0.1, 1.2, 36)) + rows("moderate", [None], status="fault")
+    row = next(x for x in robustness.table(faulty, ["energy"]).splitlines() if "| moderate |" in x)
+    assert "p90 <= 1.5 m: **fails** (1 fault)" in row and "| 37 |" in row, row
