@@ -97,6 +97,13 @@ def environment(weather: str, field: str = "jsbsim") -> dict:
 
 
 # ------------------------------------------------------------------ the generator
+def seed_index(airframes) -> dict:
+    """Each airframe's index ``a`` in its formations' seeds ``[seed, a, i]``: the bundled ones (:data:`AIRFRAMES`)
+    by their place there, any other (a tuned one) after them, in sorted order of the others in the run."""
+    others = sorted(set(airframes) - set(AIRFRAMES))
+    return {af: (AIRFRAMES.index(af) if af in AIRFRAMES else len(AIRFRAMES) + others.index(af)) for af in airframes}
+
+
 MAX_LEVEL = 3  # the deepest follower level (the root is level 0), as in the paper's 10-UAV example
 
 
@@ -444,10 +451,9 @@ def main(argv=None) -> int:
     backend_set = json.loads(args.backend_set) if args.backend_set else None
     if (overrides or args.ka is not None or backend_set) and args.write_docs:
         raise SystemExit("--override, --backend-set and --ka are for experiments: no --write-docs with them")
-    # each airframe's seed index: the bundled ones by their place in AIRFRAMES, any other (a tuned one) after them
-    others = sorted(set(airframes) - set(AIRFRAMES))
-    order = [(ai, af) for ai, af in enumerate(AIRFRAMES) if af in airframes]
-    order += [(len(AIRFRAMES) + others.index(af), af) for af in airframes if af not in AIRFRAMES]
+    index = seed_index(airframes)
+    order = [(index[af], af) for af in AIRFRAMES if af in airframes]
+    order += [(index[af], af) for af in dict.fromkeys(airframes) if af not in AIRFRAMES]
     tasks = []
     for seed, (ai, af) in ((seed, x) for x in order for seed in seeds):
         for i in range(args.cases):
