@@ -2,7 +2,7 @@
 """What predicts a random formation's error: its calm-air margins against its error in a weather.
 
     python tools/error_predictors.py RUN.json [RUN2.json ...] --airframe J3Cub --weather moderate
-                                     [--inner-loop energy] [--json FILE]
+                                     [--inner-loop energy] [--split 'climb_margin / sigma_w=1.5'] [--json FILE]
 
 The files are ``tools/robustness.py --json`` outputs. Each random formation of
 ``--airframe`` flown in ``--weather`` is drawn again from its seed (the
@@ -22,6 +22,11 @@ second-half RMS error and its two-sided p-value (``scipy.stats.spearmanr``),
 over the formations that flew to the end. The formations are the ones the
 benchmark drew; a correlation found here says what to test on other seeds, it
 is not itself a result on held-out cases.
+
+``--split NAME=VALUE`` also gives the benchmark's statistics (``tools/robustness.py``'s
+median, p90 with its 95 % bounds, max, faults, and the goal's verdict) for the
+formations with the predictor at or above ``VALUE`` and for those below it. A
+threshold is tested on formations it was not chosen on.
 """
 
 from __future__ import annotations
@@ -97,8 +102,8 @@ def collect(files, airframe: str, weather: str, inner_loop: str = "energy") -> l
             seen.add(key)
             data = robustness.random_scenario([seed, index[airframe], r["case"]], airframe, r["kind"], duration)
             err = r["worst_rms_2nd_half_m"] if r["status"] == "ok" else None
-            rows.append({"seed": seed, "case": r["case"], "kind": r["kind"], "error_m": err,
-                         **formation_margins(data, weather, field)})
+            rows.append({"seed": seed, "case": r["case"], "kind": r["kind"], "status": r["status"], "error_m": err,
+                         "time_to_1m_s": r.get("worst_time_to_1m_s"), **formation_margins(data, weather, field)})
     return rows
 
 
@@ -119,12 +124,40 @@ def correlations(rows: list[dict]) -> dict:
     return out
 
 
+def split(rows: list[dict], name: str, value: float, weather: str, inner_loop: str = "energy") -> dict:
+    """The benchmark's statistics and goal cell (``tools/robustness.py``) for the rows with ``name`` at or above
+    ``value`` (``"at or above"``) and below it (``"below"``); a row without the predictor is in neither."""
+    out = {}
+    for side, keep in (("at or above", lambda x: x >= value), ("below", lambda x: x < value)):
+        sel = [{"status": r["status"], "worst_rms_2nd_half_m": r["error_m"], "worst_time_to_1m_s": r["time_to_1m_s"],
+                "case": r["case"]} for r in rows if r.get(name) is not None and keep(r[name])]
+        st = robustness._stats(sel)
+        out[side] = {**st, "goal": robustness.goal_text(weather, inner_loop, st)}
+    return out
+
+
+def _split_arg(text: str) -> tuple[str, float]:
+    name, sep, value = text.rpartition("=")
+    name = name.strip()
+    if not sep or name not in PREDICTORS:
+        raise argparse.ArgumentTypeError(f"NAME=VALUE with NAME one of {', '.join(PREDICTORS)}, got {text!r}")
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"VALUE must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"VALUE must be finite, got {value!r}")
+    return name, v
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("files", nargs="+", metavar="RUN.json", help="tools/robustness.py --json outputs")
     ap.add_argument("--airframe", required=True)
     ap.add_argument("--weather", required=True)
     ap.add_argument("--inner-loop", default="energy")
+    ap.add_argument("--split", type=_split_arg, metavar="NAME=VALUE",
+                    help="also the statistics at or above and below VALUE of predictor NAME")
     ap.add_argument("--json", metavar="FILE", help="also write the rows and the correlations to FILE")
     args = ap.parse_args(argv)
     try:
@@ -145,8 +178,23 @@ def main(argv=None) -> int:
         rho = "-" if c["rho"] is None else f"{c['rho']:+.3f}"
         p = "-" if c["p"] is None else f"{c['p']:.2g}"
         print(f"{name:<36} {c['n']:>4} {rho:>13} {p:>9}")
+    doc = {"rows": rows, "correlations": corr}
+    if args.split:
+        name, value = args.split
+        doc["split"] = {"predictor": name, "value": value, **split(rows, name, value, args.weather, args.inner_loop)}
+        print(f"\nsplit at {name} = {value:g}:")
+        for side in ("at or above", "below"):
+            st = doc["split"][side]
+            if not st["runs"]:
+                print(f"  {side:<12} no formation")
+                continue
+            bounds = ("-" if st["p90_lower_m"] is None and st["p90_upper_m"] is None else
+                      f"{robustness._fmt(st['p90_lower_m'], '.2f', '')} .. {robustness._fmt(st['p90_upper_m'], '.2f', '')} m")
+            print(f"  {side:<12} {st['runs']:>4} formations, {st['faults']} faults: median / p90 / max "
+                  f"{robustness._fmt(st['median_m'], '.3f', '')} / {robustness._fmt(st['p90_m'], '.3f', '')} / "
+                  f"{robustness._fmt(st['max_m'], '.3f', '')} m, p90 bounds {bounds}; {st['goal']}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "correlations": corr}, indent=1) + "\n")
+        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
     return 0
 
 

@@ -118,3 +118,29 @@ def test_main_prints_the_correlations(tmp_path, capsys):
     assert len(saved["rows"]) == 4 and set(saved["correlations"]) == set(ep.PREDICTORS)
     assert ep.main([f, "--airframe", "c172p", "--weather", "moderate"]) == 2
     assert "no c172p formation" in capsys.readouterr().err
+
+
+def test_split_gives_each_side_the_benchmarks_statistics():
+    # 30 formations at or above the line with errors 0.05..1.5 m, 5 below with 2..6 m and a fault
+    rows = [{"status": "ok", "error_m": 0.05 * (i + 1), "time_to_1m_s": 5.0, "case": i, "climb_margin / sigma_w": 2.0}
+            for i in range(30)]
+    rows += [{"status": "ok", "error_m": 2.0 + i, "time_to_1m_s": 9.0, "case": 30 + i, "climb_margin / sigma_w": 1.0}
+             for i in range(5)]
+    rows.append({"status": "fault", "error_m": None, "time_to_1m_s": None, "case": 40, "climb_margin / sigma_w": 0.5})
+    rows.append({"status": "ok", "error_m": 0.1, "time_to_1m_s": 1.0, "case": 41, "climb_margin / sigma_w": None})
+    s = ep.split(rows, "climb_margin / sigma_w", 1.5, "moderate")
+    hi, lo = s["at or above"], s["below"]
+    assert hi["runs"] == 30 and lo["runs"] == 6 and lo["faults"] == 1
+    # at 30 cases the p90's 95 % upper bound is the largest (1 - 0.9^30 = 0.958): 1.5 m, the goal itself
+    assert hi["p90_upper_m"] == pytest.approx(1.5) and hi["max_m"] == pytest.approx(1.5)
+    assert hi["goal"] == "p90 <= 1.5 m: **holds**; max <= 3 m: met"
+    assert lo["goal"].startswith("p90 <= 1.5 m: **fails** (1 fault)")
+
+
+def test_split_refuses_an_unknown_predictor_or_a_bad_value(capsys, tmp_path):
+    f = _doc(tmp_path / "a.json", [_row(0, 1.0)])
+    for bad in ("nope=1", "climb_margin", "climb_margin=x", "climb_margin=nan"):
+        with pytest.raises(SystemExit) as e:
+            ep.main([f, "--airframe", "J3Cub", "--weather", "moderate", "--split", bad])
+        assert e.value.code == 2
+        assert "argument --split" in capsys.readouterr().err

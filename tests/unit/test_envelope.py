@@ -195,3 +195,37 @@ def test_check_cli_gives_the_margins_in_the_turbulences_units(capsys, tmp_path):
     # calm: the margins, and no turbulence line
     code, out, _ = run_cli(capsys, "check", str(NEAR_STALL), "--backend", "jsbsim")
     assert "6-DOF power margins" in out and "sigma_w" not in out and "turbulence:" not in out
+
+
+@pytest.mark.parametrize("climb, warned", [(4.2, True), (2.735, True), (2.635, False), (0.0, False)])
+def test_in_turbulence_a_climb_margin_below_1_5_sigma_w_is_a_warning(tmp_path, climb, warned):
+    from fwformation.backends.jsbsim.airframe import gust_margin_warnings
+
+    # below 1000 ft MIL-F-8785C's vertical RMS is 0.1 W20, W20 = 30 kt in moderate turbulence: 1.5433 m/s at any
+    # height, so the line is 1.5 x 1.5433 = 2.315 m/s of margin; the slots' full-power climb is 5 m/s (AERO)
+    sw = 0.1 * 30.0 * 1852.0 / 3600.0
+    theta = math.degrees(math.asin(climb / 24.0))
+    text = ONE.format(r=0.0, theta=theta, alpha=5.0)
+    scn = load_scenario(write(tmp_path, text + "environment: {turbulence: moderate}\n", name="t.yaml"))
+    rep = _margins(scn)
+    gust_margin_warnings(scn, rep)
+    for a in rep.agents:
+        gust = [w for w in a.warnings if "sigma_w" in w]
+        assert len(gust) == int(warned), a.warnings
+        if warned:
+            assert f"climb margin {5.0 - climb:.2f} m/s is {(5.0 - climb) / sw:.2f} sigma_w" in gust[0]
+            assert f"({sw:.2f} m/s, moderate turbulence at" in gust[0]
+    calm = _margins(_scn(tmp_path, theta=theta))
+    gust_margin_warnings(_scn(tmp_path, theta=theta), calm)
+    assert not any("sigma_w" in w for a in calm.agents for w in a.warnings)
+
+
+def test_an_infeasible_climb_gets_no_gust_warning_on_top(tmp_path):
+    from fwformation.backends.jsbsim.airframe import gust_margin_warnings
+
+    theta = math.degrees(math.asin(5.5 / 24.0))  # beyond the 5 m/s full power gives
+    scn = load_scenario(write(tmp_path, ONE.format(r=0.0, theta=theta, alpha=5.0)
+                              + "environment: {turbulence: moderate}\n", name="t.yaml"))
+    rep = _margins(scn)
+    gust_margin_warnings(scn, rep)
+    assert all(a.problems and not any("sigma_w" in w for w in a.warnings) for a in rep.agents)

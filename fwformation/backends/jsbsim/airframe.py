@@ -225,7 +225,7 @@ _MAX_XML_BYTES = 20_000_000
 def envelope_report(scn, report=None):
     """``fwformation check --backend jsbsim``'s report: the scenario's feasibility check with each flown
     agent's airframe envelope added (:func:`fwformation.formation.ideal.envelope_check`; a virtual root is
-    not flown and keeps the scenario's limits).
+    not flown and keeps the scenario's limits) and, in turbulence, the warnings of :func:`gust_margin_warnings`.
 
     Parameters
     ----------
@@ -251,7 +251,29 @@ def envelope_report(scn, report=None):
             return None
         return find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits
 
-    return envelope_check(scn, check_scenario(scn) if report is None else report, limits_of)
+    rep = envelope_check(scn, check_scenario(scn) if report is None else report, limits_of)
+    gust_margin_warnings(scn, rep)
+    return rep
+
+
+def gust_margin_warnings(scn, report) -> None:
+    """In turbulence, a warning on each agent whose least climb margin is below
+    :data:`~fwformation.formation.envelope.GUST_CLIMB_MARGIN` RMS of the vertical gusts (MIL-HDBK-1797's, at the
+    reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`). Nothing in calm air."""
+    from fwformation.backends.atmosphere import scenario_turbulence
+    from fwformation.formation.envelope import GUST_CLIMB_MARGIN
+
+    params, h = scenario_turbulence(scn)
+    if params is None or not params.sigma_w_mps > 0:
+        return
+    sw = params.sigma_w_mps
+    for a in report.agents:
+        cm = a.climb_margin_mps
+        if cm is not None and not a.problems and cm < GUST_CLIMB_MARGIN * sw:
+            a.warnings.append(f"6-DOF margin: climb margin {cm:.2f} m/s is {cm / sw:.2f} sigma_w, less than "
+                              f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
+                              f"{scn.environment.turbulence} turbulence at {h:.0f} m): formations with less left their "
+                              "slots in turbulence (docs/flight_control.md, round 7)")
 
 
 def _check_model_xml(xml: Path, name: str) -> None:
