@@ -93,7 +93,7 @@ def collect(files, airframe: str, weather: str, inner_loop: str = "energy") -> l
             raise ValueError(f"{f}: not a robustness --json output ({type(e).__name__}: {e})") from e
         for r in results:
             if (r.get("kind") == "named" or r.get("airframe") != airframe or r.get("weather") != weather
-                    or r.get("inner_loop") != inner_loop or r.get("status") == "infeasible"):
+                    or r.get("inner_loop") != inner_loop or r.get("status") in ("infeasible", "thin")):
                 continue
             seed = int(r.get("seed", args.get("seed", 0)))
             key = (seed, r["case"])

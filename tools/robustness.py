@@ -3,7 +3,7 @@
 
     python tools/robustness.py [--cases N] [--airframes A,B] [--weather W,...] [--inner-loop L,...]
                                [--field jsbsim] [--workers 2] [--duration 80] [--seed 0 | --seed 5,6,7,8]
-                               [--json FILE] [--write-docs docs/flight_control.md] [--named]
+                               [--json FILE] [--write-docs docs/flight_control.md] [--named] [--gust-margin]
     python tools/robustness.py --pool A.json B.json     # the table of earlier --json outputs together
 
 For every airframe (default ``aerosonde, c172p, J3Cub``) it draws ``N`` random
@@ -26,6 +26,10 @@ same formation in every weather and for every inner loop):
   formation is checked again in its wind (a slot's airspeed moves round the
   turn), and one the check calls infeasible there is not flown: it is counted
   apart (``+N infeasible`` in the table's runs) and left out of the statistics;
+  in turbulence each run records the slots whose climb margin ``check`` warns is
+  below 1.5 sigma_w of the vertical gusts (``gust_thin``), and with
+  ``--gust-margin`` such a formation is not flown in that weather (``+N below the
+  gust margin``);
 * ``kp 0.5, ka 0.3``, 80 s at dt = 0.01 s, JSBSim at 100 Hz, seeded initial
   errors (2 m per axis, 1-3 deg).
 
@@ -72,6 +76,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
+from fwformation.formation.envelope import GUST_CLIMB_MARGIN  # noqa: E402
 
 AIRFRAMES = ("aerosonde", "c172p", "J3Cub")
 WEATHER = ("calm", "crosswind", "light", "moderate")
@@ -236,15 +241,24 @@ def fly(task: dict) -> dict:
     head = {k: task[k] for k in ("airframe", "weather", "inner_loop", "case", "kind", "label")}
     if "seed" in task:
         head["seed"] = task["seed"]
-    if task["kind"] != "named" and task["inner_loop"] != "kinematic" and any(scn.environment.wind_ned_mps):
+    env = scn.environment
+    if task["kind"] != "named" and task["inner_loop"] != "kinematic" and (any(env.wind_ned_mps) or env.turbulence != "none"):
         # drawn feasible in calm air; in a steady wind a slot's airspeed moves round the turn (downwind slower):
-        # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart
+        # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart. In
+        # turbulence, the slots `check` warns have less climb margin than GUST_CLIMB_MARGIN sigma_w are recorded, and
+        # with --gust-margin that formation is not flown either
         from fwformation.backends.jsbsim.airframe import envelope_report
 
         rep = envelope_report(scn)
+        head["gust_thin"] = [a.id for a in rep.agents if any("sigma_w" in w for w in a.warnings)]
         if not rep.feasible:
             why = next((f"{a.id}: {p}" for a in rep.agents for p in a.problems), "infeasible")
             return {**head, "agents": scn.dag.n, "status": "infeasible", "message": why, "t_end_s": 0.0,
+                    "worst_rms_2nd_half_m": None, "worst_time_to_1m_s": None, "wall_s": time.perf_counter() - t0}
+        if task.get("gust_margin") and head["gust_thin"]:
+            why = (f"{', '.join(head['gust_thin'])}: climb margin below {GUST_CLIMB_MARGIN:g} sigma_w "
+                   f"(check --backend jsbsim warns)")
+            return {**head, "agents": scn.dag.n, "status": "thin", "message": why, "t_end_s": 0.0,
                     "worst_rms_2nd_half_m": None, "worst_time_to_1m_s": None, "wall_s": time.perf_counter() - t0}
     # "kinematic": the same formation on the paper's kinematic model, the floor the controller itself leaves
     rec = simulate(scn, get_backend("kinematic" if task["inner_loop"] == "kinematic" else "jsbsim"))
@@ -286,6 +300,7 @@ def _stats(rows):
     return {
         "runs": len(rows), "faults": sum(r["status"] == "fault" for r in rows),
         "infeasible": sum(r["status"] == "infeasible" for r in rows),
+        "thin": sum(r["status"] == "thin" for r in rows),
         "median_m": float(np.median(rms)) if len(rms) else None,
         "p90_m": float(np.percentile(rms, 90)) if len(rms) else None,
         "p90_lower_m": bounds.lower if bounds else None, "p90_upper_m": bounds.upper if bounds else None,
@@ -338,7 +353,9 @@ def table(results, loops) -> str:
         label = "(no weather)" if loop == "kinematic" else w
         lo, up = st["p90_lower_m"], st["p90_upper_m"]
         bnd = "-" if not st["rms_m"] else f"{_fmt(lo, '.2f', '')} .. {_fmt(up, '.2f', '') if up is not None else '?'} m"
-        runs = f"{st['runs'] - st['infeasible']} (+{st['infeasible']} infeasible)" if st["infeasible"] else st["runs"]
+        apart = [f"+{st['infeasible']} infeasible"] * bool(st["infeasible"])
+        apart += [f"+{st['thin']} below the gust margin"] * bool(st["thin"])
+        runs = f"{st['runs'] - st['infeasible'] - st['thin']} ({', '.join(apart)})" if apart else st["runs"]
         lines.append(f"| {af} | {label} | `{loop}` | {runs} | {_fmt(st['median_m'])} | {_fmt(st['p90_m'])} | {bnd} | "
                      f"**{_fmt(st['max_m'])}** | {st['faults']} | {_fmt(st['t1m_median_s'], '.1f', ' s')} / "
                      f"{_fmt(st['t1m_max_s'], '.1f', ' s')} | {goal_text(w, loop, st)} |")
@@ -421,6 +438,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", default="0", help="the seed, or several comma-separated (5,6,7,8): their formations pooled")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
+    ap.add_argument("--gust-margin", action="store_true",
+                    help=f"in turbulence, fly only the formations whose every slot keeps {GUST_CLIMB_MARGIN:g} sigma_w of "
+                    "climb margin (the others, which `check --backend jsbsim` warns about, are counted apart)")
     ap.add_argument("--override", metavar="JSON", help='for experiments: airframe data changed in every run, '
                     'e.g. \'{"energy": {"v_bw": 2.0}}\' (not for the docs table)')
     ap.add_argument("--backend-set", metavar="JSON",
@@ -465,7 +485,8 @@ def main(argv=None) -> int:
                     if loop == "kinematic" and w != weather[0]:
                         continue  # the kinematic model flies no weather: once is enough
                     tasks.append({"data": data, "airframe": af, "weather": w, "inner_loop": loop, "field": args.field,
-                                  "case": i, "seed": seed, "kind": kind, "label": label, "ka": args.ka})
+                                  "case": i, "seed": seed, "kind": kind, "label": label, "ka": args.ka,
+                                  "gust_margin": args.gust_margin})
     if args.named:
         tasks += _named_tasks(loops, args.field, args.duration)
     swap = dict(item.split("=", 1) for item in args.data)

@@ -65,3 +65,20 @@ def test_pool_refuses_a_file_that_is_not_an_output_in_one_line(rb, tmp_path, cap
     assert rb.main(["--pool", str(bad)]) == 2
     out, err = capsys.readouterr()
     assert out == "" and len(err.strip().splitlines()) == 1 and err.startswith(f"error: {bad}: not a robustness --json output")
+
+
+def test_gust_margin_records_the_thin_slots_and_leaves_the_formation_out_when_asked(rb):
+    # seed 5, J3Cub case 4: a climbing helix whose outer slot F5 keeps 1.86 m/s of climb margin in calm air, about
+    # 1.2 sigma_w of moderate turbulence at its altitude (round 6's 4.52 m case): below the 1.5 sigma_w line
+    data = rb.random_scenario([5, 2, 4], "J3Cub", "helix", 80.0)
+    task = {"data": {**data, "duration": 4.0}, "airframe": "J3Cub", "inner_loop": "energy", "field": "coherent",
+            "case": 4, "seed": 5, "kind": "helix", "label": "J3Cub-s5-4", "ka": None}
+    flown = rb.fly({**task, "weather": "moderate"})
+    assert flown["status"] == "ok" and "F5" in flown["gust_thin"], flown
+    left = rb.fly({**task, "weather": "moderate", "gust_margin": True})
+    assert left["status"] == "thin" and left["worst_rms_2nd_half_m"] is None and left["message"].startswith(
+        ", ".join(flown["gust_thin"]) + ": climb margin below 1.5 sigma_w"), left
+    calm = rb.fly({**task, "weather": "calm", "gust_margin": True})  # no turbulence, nothing to warn of
+    assert calm["status"] == "ok" and "gust_thin" not in calm
+    row = next(x for x in rb.table([left, {**flown, "case": 0}], ["energy"]).splitlines() if "| moderate |" in x)
+    assert "| 1 (+1 below the gust margin) |" in row, row

@@ -256,24 +256,33 @@ def envelope_report(scn, report=None):
     return rep
 
 
-def gust_margin_warnings(scn, report) -> None:
+def gust_margin_warnings(scn, report) -> list:
     """In turbulence, a warning on each agent whose least climb margin is below
     :data:`~fwformation.formation.envelope.GUST_CLIMB_MARGIN` RMS of the vertical gusts (MIL-HDBK-1797's, at the
-    reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`). Nothing in calm air."""
+    reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`). Nothing in calm air.
+
+    Returns
+    -------
+    list of str
+        The ids of the agents warned.
+    """
     from fwformation.backends.atmosphere import scenario_turbulence
     from fwformation.formation.envelope import GUST_CLIMB_MARGIN
 
     params, h = scenario_turbulence(scn)
     if params is None or not params.sigma_w_mps > 0:
-        return
+        return []
     sw = params.sigma_w_mps
+    warned = []
     for a in report.agents:
         cm = a.climb_margin_mps
         if cm is not None and not a.problems and cm < GUST_CLIMB_MARGIN * sw:
+            warned.append(a.id)
             a.warnings.append(f"6-DOF margin: climb margin {cm:.2f} m/s is {cm / sw:.2f} sigma_w, less than "
                               f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
                               f"{scn.environment.turbulence} turbulence at {h:.0f} m): formations with less left their "
                               "slots in turbulence (docs/flight_control.md, round 7)")
+    return warned
 
 
 def _check_model_xml(xml: Path, name: str) -> None:
