@@ -49,8 +49,8 @@ BANK_MARGIN = 0.80
 #: a warning when the needed climb rate is beyond this fraction of the full-power climb
 CLIMB_MARGIN = 0.80
 #: in turbulence, a warning when a slot's least climb margin (full-power climb less its climb) is below this many
-#: RMS of the vertical gusts: chosen on the random formations of seeds 0-8 and tested on seeds 9-24
-#: (docs/flight_control.md, round 7)
+#: RMS of the vertical gusts: chosen on the random formations of seeds 0-8, and on seeds 9-24 the J3Cub's and the
+#: C172R's formations below it gave larger errors in moderate turbulence (docs/flight_control.md, round 7)
 GUST_CLIMB_MARGIN = 1.5
 
 

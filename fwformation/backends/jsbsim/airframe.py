@@ -280,8 +280,8 @@ def gust_margin_warnings(scn, report) -> list:
             warned.append(a.id)
             a.warnings.append(f"6-DOF margin: climb margin {cm:.2f} m/s is {cm / sw:.2f} sigma_w, less than "
                               f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
-                              f"{scn.environment.turbulence} turbulence at {h:.0f} m): formations with less left their "
-                              "slots in turbulence (docs/flight_control.md, round 7)")
+                              f"{scn.environment.turbulence} turbulence at {h:.0f} m): held-out random formations with "
+                              "less kept their slots worse in turbulence (docs/flight_control.md, round 7)")
     return warned
 
 
