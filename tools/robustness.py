@@ -67,7 +67,7 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +76,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
+from fwformation.cli.progress import progress_bar  # noqa: E402
 from fwformation.formation.envelope import GUST_CLIMB_MARGIN  # noqa: E402
 
 AIRFRAMES = ("aerosonde", "c172p", "J3Cub")
@@ -273,6 +274,29 @@ def fly(task: dict) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
+def run_all(tasks: list, workers: int, bar=None) -> list:
+    """:func:`fly` on every task, on ``workers`` processes (1: in this one); the results in the tasks' order.
+    ``bar``, a progress bar (``fwformation.cli.progress``) or None, advances as each run ends."""
+    results = [None] * len(tasks)
+    try:
+        if workers > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(fly, t): i for i, t in enumerate(tasks)}
+                for fut in as_completed(futures):
+                    results[futures[fut]] = fut.result()
+                    if bar is not None:
+                        bar.update(1)
+        else:
+            for i, t in enumerate(tasks):
+                results[i] = fly(t)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results
+
+
 def _named_tasks(loops, field, duration):
     from fwformation.config.scenario import bundled_dir
 
@@ -437,6 +461,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=80.0)
     ap.add_argument("--seed", default="0", help="the seed, or several comma-separated (5,6,7,8): their formations pooled")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
+                    help="progress bar over the runs on stderr (auto: when it is a terminal)")
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
     ap.add_argument("--gust-margin", action="store_true",
                     help=f"in turbulence, fly only the formations whose every slot keeps {GUST_CLIMB_MARGIN:g} sigma_w of "
@@ -499,11 +525,7 @@ def main(argv=None) -> int:
             t["airframe"] = f"{t['airframe']} ({Path(swap[t['airframe']]).name})"
     t0 = time.perf_counter()
     print(f"{len(tasks)} runs on {args.workers} processes (turbulence field: {args.field})", file=sys.stderr, flush=True)
-    if args.workers > 1:
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            results = list(pool.map(fly, tasks, chunksize=1))
-    else:
-        results = [fly(t) for t in tasks]
+    results = run_all(tasks, args.workers, progress_bar(len(tasks), args.progress, unit="run"))
     wall = time.perf_counter() - t0
     for r in results:
         if r["status"] != "ok":

@@ -261,14 +261,6 @@ def _gust_text(scn):
     return lambda margin: f" ({margin / sw:.2f} sigma_w)"
 
 
-def _progress_bar(total: int, mode: str, unit: str = "step"):
-    if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
-
-
 def _check_jsbsim_inputs(scn) -> None:
     """The JSBSim backend's own input checks: the FDM rate and the airframes (exit 2)."""
     from fwformation.backends.jsbsim.airframe import AirframeError, find_airframe
@@ -410,9 +402,10 @@ def cmd_sweep(args) -> int:
             import distributed  # noqa: F401 - configures its loggers on import; quiet them unless -vv
 
             from fwformation.analysis.sweep import dask_client
+            from fwformation.cli.progress import progress_bar
 
             logging.getLogger("distributed").setLevel(logging.INFO if args.verbose >= 2 else logging.WARNING)
-            bar = _progress_bar(len(todo), args.progress, unit="run")
+            bar = progress_bar(len(todo), args.progress, unit="run")
             try:
                 cluster = dask_client(args.workers, args.scheduler)
                 with cluster as client:

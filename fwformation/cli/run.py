@@ -96,7 +96,9 @@ class _Run:
                 sinks.append(AcmiSink(AppendFile(self.acmi), origin=self.origin, rate_hz=args.acmi_rate, title=scn.name))
             recorder = Recorder(sinks)
             self.current = (name, recorder, metrics, thin)
-            bar = _progress_bar(scn.n_steps, args.progress)
+            from fwformation.cli.progress import progress_bar
+
+            bar = progress_bar(scn.n_steps, args.progress)
             try:
                 rec = simulate(scn, backend, progress=bar.update if bar else None,
                                on_step=mav.on_step if mav is not None and name != "mavlink" else None, recorder=recorder)
@@ -263,14 +265,6 @@ class _Run:
         if self.acmi is not None and "acmi" in s:
             o = self.origin
             _say(f"acmi: {s['acmi']} (Tacview ACMI 2.2, NED origin at {o[0]:g}, {o[1]:g}, {o[2]:g} m)")
-
-
-def _progress_bar(total: int, mode: str, unit: str = "step"):
-    if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
 
 
 def _mavlink_connect(mav, backend, scn):

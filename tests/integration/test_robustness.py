@@ -82,3 +82,28 @@ def test_gust_margin_records_the_thin_slots_and_leaves_the_formation_out_when_as
     assert calm["status"] == "ok" and "gust_thin" not in calm
     row = next(x for x in rb.table([left, {**flown, "case": 0}], ["energy"]).splitlines() if "| moderate |" in x)
     assert "| 1 (+1 below the gust margin) |" in row, row
+
+
+class _Bar:
+    def __init__(self):
+        self.n, self.closed = 0, False
+
+    def update(self, k):
+        self.n += k
+
+    def close(self):
+        self.closed = True
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_run_all_keeps_the_tasks_order_and_advances_the_bar_per_run(rb, workers):
+    tasks = []
+    for case, kind in ((0, "helix"), (1, "sturn"), (2, "helix")):
+        data = rb.random_scenario([0, 0, case], "aerosonde", kind, 80.0)
+        tasks.append({"data": {**data, "duration": 1.0 + case}, "airframe": "aerosonde", "inner_loop": "energy",
+                      "field": "coherent", "case": case, "kind": kind, "label": f"aerosonde-{case}", "ka": None,
+                      "weather": "calm"})
+    bar = _Bar()
+    out = rb.run_all(tasks, workers, bar)
+    assert [r["case"] for r in out] == [0, 1, 2] and [r["t_end_s"] for r in out] == pytest.approx([1.0, 2.0, 3.0])
+    assert bar.n == 3 and bar.closed
