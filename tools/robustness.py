@@ -2,7 +2,8 @@
 """How well the 6-DOF formation holds on formations nobody tuned for: a seeded robustness benchmark.
 
     python tools/robustness.py [--cases N] [--airframes A,B] [--weather W,...] [--inner-loop L,...]
-                               [--field jsbsim] [--workers 2] [--duration 80] [--seed 0 | --seed 5,6,7,8]
+                               [--field jsbsim] [--workers 2 | --scheduler tcp://HOST:8786] [--duration 80]
+                               [--seed 0 | --seed 5,6,7,8] [--progress auto|on|off]
                                [--json FILE] [--write-docs docs/flight_control.md] [--named] [--gust-margin]
     python tools/robustness.py --pool A.json B.json     # the table of earlier --json outputs together
 
@@ -53,7 +54,8 @@ for its weather (:data:`GOALS`) with a verdict, ``holds``, ``fails`` or
 5,6,7,8``) pool their formations in one table; ``--pool`` tables earlier
 ``--json`` outputs together and refuses a formation counted twice.
 
-The runs go to ``--workers`` processes (default 2). ``--write-docs FILE``
+The runs go to ``--workers`` processes (default 2), or with ``--scheduler`` to a
+Dask cluster's workers (as ``fwformation sweep --scheduler``). ``--write-docs FILE``
 replaces the table between ``<!-- robustness:begin -->`` and
 ``<!-- robustness:end -->`` in FILE with this run's.
 """
@@ -76,6 +78,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
+from fwformation.analysis.sweep import SweepError  # noqa: E402
 from fwformation.cli.progress import progress_bar  # noqa: E402
 from fwformation.formation.envelope import GUST_CLIMB_MARGIN  # noqa: E402
 
@@ -274,12 +277,27 @@ def fly(task: dict) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def run_all(tasks: list, workers: int, bar=None) -> list:
-    """:func:`fly` on every task, on ``workers`` processes (1: in this one); the results in the tasks' order.
-    ``bar``, a progress bar (``fwformation.cli.progress``) or None, advances as each run ends."""
+def run_all(tasks: list, workers: int, bar=None, scheduler: str | None = None) -> list:
+    """:func:`fly` on every task, on ``workers`` processes (1: in this one) or on the workers of a running Dask
+    scheduler (``tcp://HOST:8786``, fwformation installed on each: the version is checked); the results in the
+    tasks' order. ``bar``, a progress bar (``fwformation.cli.progress``) or None, advances as each run ends."""
     results = [None] * len(tasks)
     try:
-        if workers > 1:
+        if scheduler:
+            import cloudpickle
+            from distributed import as_completed as dask_completed
+
+            from fwformation.analysis.sweep import dask_client
+
+            if __name__ != "__main__":  # a module of tools/, not installed on the workers: its functions go by value
+                cloudpickle.register_pickle_by_value(sys.modules[__name__])
+            with dask_client(scheduler=scheduler) as client:
+                futures = {client.submit(fly, t, pure=False): i for i, t in enumerate(tasks)}
+                for fut in dask_completed(list(futures)):
+                    results[futures[fut]] = fut.result()
+                    if bar is not None:
+                        bar.update(1)
+        elif workers > 1:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 futures = {pool.submit(fly, t): i for i, t in enumerate(tasks)}
                 for fut in as_completed(futures):
@@ -460,7 +478,9 @@ def main(argv=None) -> int:
                     "(JSBSim's own Dryden, independent per aircraft)")
     ap.add_argument("--duration", type=float, default=80.0)
     ap.add_argument("--seed", default="0", help="the seed, or several comma-separated (5,6,7,8): their formations pooled")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="local processes (default 2)")
+    ap.add_argument("--scheduler", metavar="ADDRESS", help="run on a running Dask scheduler's workers instead, "
+                    "e.g. tcp://HOST:8786 (fwformation installed on each; the tools are sent with the runs)")
     ap.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
                     help="progress bar over the runs on stderr (auto: when it is a terminal)")
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
@@ -524,8 +544,18 @@ def main(argv=None) -> int:
             t["data"]["backend"]["aircraft"] = swap[t["airframe"]]
             t["airframe"] = f"{t['airframe']} ({Path(swap[t['airframe']]).name})"
     t0 = time.perf_counter()
-    print(f"{len(tasks)} runs on {args.workers} processes (turbulence field: {args.field})", file=sys.stderr, flush=True)
-    results = run_all(tasks, args.workers, progress_bar(len(tasks), args.progress, unit="run"))
+    where = f"the Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers} processes"
+    print(f"{len(tasks)} runs on {where} (turbulence field: {args.field})", file=sys.stderr, flush=True)
+    try:
+        results = run_all(tasks, args.workers, progress_bar(len(tasks), args.progress, unit="run"), args.scheduler)
+    except OSError as exc:  # an address nobody answers at (the local pool's own failures are not input errors)
+        if not args.scheduler:
+            raise
+        print(f"error: --scheduler: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 2
+    except SweepError as exc:  # not an address, or workers with another fwformation
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     for r in results:
         if r["status"] != "ok":
@@ -536,7 +566,7 @@ def main(argv=None) -> int:
     what = {"coherent": "one coherent von Karman field per run for the whole formation, MIL-HDBK-1797 intensities",
             "jsbsim": "JSBSim's own MIL-F-8785C Dryden, independent per aircraft"}[args.field]
     footer = (f"\n\n({len(results)} runs of {args.duration:g} s, turbulence field `{args.field}` ({what}), seed "
-              f"{args.seed}, {wall / 60:.1f} min on {args.workers} processes; `{cmd.strip()}`)")
+              f"{args.seed}, {wall / 60:.1f} min on {where}; `{cmd.strip()}`)")
     print(text + footer)
     if args.json:
         Path(args.json).write_text(json.dumps({"args": vars(args), "results": results}, indent=1) + "\n")

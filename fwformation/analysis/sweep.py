@@ -651,7 +651,11 @@ class dask_client:
         from distributed import Client, LocalCluster
 
         if self.scheduler:
-            self.client = Client(self.scheduler, timeout="20s")
+            try:
+                self.client = Client(self.scheduler, timeout="20s")
+            except (ValueError, TypeError) as exc:  # not an address at all (an unreachable one is an OSError)
+                raise SweepError(f"--scheduler: {self.scheduler!r} is not a Dask scheduler address such as "
+                                 f"tcp://HOST:8786 ({exc})") from None
             n = len(self.client.scheduler_info().get("workers", {}))
             self.description = f"the Dask scheduler {self.scheduler} ({n} workers now)"
             if n == 0:

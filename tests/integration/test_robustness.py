@@ -107,3 +107,37 @@ def test_run_all_keeps_the_tasks_order_and_advances_the_bar_per_run(rb, workers)
     out = rb.run_all(tasks, workers, bar)
     assert [r["case"] for r in out] == [0, 1, 2] and [r["t_end_s"] for r in out] == pytest.approx([1.0, 2.0, 3.0])
     assert bar.n == 3 and bar.closed
+
+
+def test_run_all_on_a_dask_scheduler_gives_the_local_runs_numbers(rb, capsys):
+    from fwformation.analysis.sweep import dask_client
+
+    tasks = []
+    for case, kind in ((0, "helix"), (1, "sturn")):
+        data = rb.random_scenario([0, 0, case], "aerosonde", kind, 80.0)
+        tasks.append({"data": {**data, "duration": 2.0}, "airframe": "aerosonde", "inner_loop": "energy",
+                      "field": "coherent", "case": case, "kind": kind, "label": f"aerosonde-{case}", "ka": None,
+                      "weather": "light"})
+    local = rb.run_all(tasks, 1)
+    with dask_client(workers=1) as client:  # a cluster of its own: the tool's functions travel with the runs
+        bar = _Bar()
+        remote = rb.run_all(tasks, 1, bar, scheduler=client.scheduler.address)
+    assert bar.n == 2 and [r["case"] for r in remote] == [0, 1]
+    for a, b in zip(local, remote):
+        assert a["status"] == b["status"] == "ok" and a["worst_rms_2nd_half_m"] == b["worst_rms_2nd_half_m"]
+    # a remote worker has fwformation but not tools/ (a local cluster's processes inherit this one's sys.path, so
+    # the runs above cannot show it): what the scheduler is sent must load in an interpreter without tools/
+    import os
+    import subprocess
+    import sys
+
+    import cloudpickle
+
+    blob = cloudpickle.dumps(rb.fly)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(helpers.TOOLS.parent)  # the project (fwformation), not tools/
+    code = "import pickle, sys; f = pickle.loads(sys.stdin.buffer.read()); print(f.__name__, f.__module__)"
+    done = subprocess.run([sys.executable, "-c", code], input=blob, capture_output=True, env=env, timeout=120)
+    assert done.returncode == 0 and done.stdout.decode().split() == ["fly", "robustness"], done.stderr.decode()[-500:]
+    assert rb.main(["--cases", "1", "--airframes", "aerosonde", "--weather", "calm", "--scheduler", "foo bar"]) == 2
+    assert "error: --scheduler: 'foo bar' is not a Dask scheduler address" in capsys.readouterr().err

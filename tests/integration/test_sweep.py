@@ -300,3 +300,10 @@ def test_an_existing_scheduler_is_used_as_is(capsys, tmp_path, dask2):
     assert not list(out.glob("*.png"))
     code, _, err = run_cli(capsys, "sweep", write(tmp_path, MC), "--scheduler", address, "--workers", "2", "--out", out)
     assert code == 2 and "--workers: applies to the local cluster only" in err
+
+
+def test_a_scheduler_that_is_not_an_address_is_an_input_error(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "sweep", write(tmp_path, MC), "--scheduler", "foo bar", "--out", tmp_path / "o")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith("error: --scheduler: 'foo bar' is not a Dask scheduler address such as tcp://HOST:8786")
