@@ -11,11 +11,15 @@ flight needed), and ``check --backend jsbsim``'s report in calm air gives its
 margins (the least over the slots and the run, m/s):
 
 * ``climb_margin``: the full-power climb at the slot's airspeed less the slot's climb;
+* ``descent_margin``: the idle descent at the slot's airspeed (the steepest that does not gain
+  speed) less the slot's descent;
 * ``slow_margin``: the lowest slot airspeed less the envelope's minimum;
 * ``fast_margin``: the envelope's maximum less the highest slot airspeed;
 * ``sigma_w``: the vertical gusts' RMS (MIL-HDBK-1797) at the reference's mean altitude, in the
   weather flown (the field's own; 0 without turbulence);
-* ``climb_margin / sigma_w``: the climb margin in units of that RMS (turbulent weather only).
+* ``climb_margin / sigma_w``, ``descent_margin / sigma_w``: the margins in units of that RMS
+  (turbulent weather only), and ``power_margin / sigma_w`` the lesser of the two: what a
+  downdraft (climb) or an updraft (descent) of that many RMS takes away.
 
 It prints, for each, Spearman's rank correlation with the worst follower's
 second-half RMS error and its two-sided p-value (``scipy.stats.spearmanr``),
@@ -46,7 +50,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import robustness  # noqa: E402
 
-PREDICTORS = ("climb_margin", "slow_margin", "fast_margin", "sigma_w", "climb_margin / sigma_w")
+PREDICTORS = ("climb_margin", "descent_margin", "slow_margin", "fast_margin", "sigma_w", "climb_margin / sigma_w",
+              "descent_margin / sigma_w", "power_margin / sigma_w")
 
 
 def formation_margins(data: dict, weather: str, field: str = "coherent") -> dict:
@@ -66,11 +71,17 @@ def formation_margins(data: dict, weather: str, field: str = "coherent") -> dict
     params, _ = scenario_turbulence(parse_scenario(wx, wx.get("name", "formation")))
     sigma_w = params.sigma_w_mps if params is not None else 0.0
     climb = min(a.climb_margin_mps for a in flown)
-    return {"climb_margin": climb,
+    descent = min(a.descent_margin_mps for a in flown)
+
+    def ratio(x):
+        return x / sigma_w if sigma_w > 0 else None
+
+    return {"climb_margin": climb, "descent_margin": descent,
             "slow_margin": min(a.v_required_mps[0] for a in flown) - lo,
             "fast_margin": hi - max(a.v_required_mps[1] for a in flown),
             "sigma_w": sigma_w,
-            "climb_margin / sigma_w": climb / sigma_w if sigma_w > 0 else None}
+            "climb_margin / sigma_w": ratio(climb), "descent_margin / sigma_w": ratio(descent),
+            "power_margin / sigma_w": ratio(min(climb, descent))}
 
 
 def collect(files, airframe: str, weather: str, inner_loop: str = "energy") -> list[dict]:

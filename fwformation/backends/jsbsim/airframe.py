@@ -257,9 +257,11 @@ def envelope_report(scn, report=None):
 
 
 def gust_margin_warnings(scn, report) -> list:
-    """In turbulence, a warning on each agent whose least climb margin is below
+    """In turbulence, a warning on each agent whose least climb margin or least descent margin is below
     :data:`~fwformation.formation.envelope.GUST_CLIMB_MARGIN` RMS of the vertical gusts (MIL-HDBK-1797's, at the
-    reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`). Nothing in calm air.
+    reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`): a downdraft of that
+    many RMS takes the whole climb margin, an updraft the whole descent margin (at idle the aircraft can then only
+    gain speed). Nothing in calm air.
 
     Returns
     -------
@@ -275,13 +277,17 @@ def gust_margin_warnings(scn, report) -> list:
     sw = params.sigma_w_mps
     warned = []
     for a in report.agents:
-        cm = a.climb_margin_mps
-        if cm is not None and not a.problems and cm < GUST_CLIMB_MARGIN * sw:
-            warned.append(a.id)
-            a.warnings.append(f"6-DOF margin: climb margin {cm:.2f} m/s is {cm / sw:.2f} sigma_w, less than "
-                              f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
-                              f"{scn.environment.turbulence} turbulence at {h:.0f} m): held-out random formations with "
-                              "less kept their slots worse in turbulence (docs/flight_control.md, round 7)")
+        if a.problems:
+            continue
+        for what, m, gust in (("climb", a.climb_margin_mps, "downdraft"), ("descent", a.descent_margin_mps, "updraft")):
+            if m is not None and m < GUST_CLIMB_MARGIN * sw:
+                if a.id not in warned:
+                    warned.append(a.id)
+                a.warnings.append(f"6-DOF margin: {what} margin {m:.2f} m/s is {m / sw:.2f} sigma_w, less than "
+                                  f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
+                                  f"{scn.environment.turbulence} turbulence at {h:.0f} m): a {gust} of {m / sw:.2f} RMS "
+                                  "takes it all; held-out random formations with less kept their slots worse in "
+                                  "turbulence (docs/flight_control.md, round 7)")
     return warned
 
 
