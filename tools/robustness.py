@@ -27,8 +27,8 @@ same formation in every weather and for every inner loop):
   formation is checked again in its wind (a slot's airspeed moves round the
   turn), and one the check calls infeasible there is not flown: it is counted
   apart (``+N infeasible`` in the table's runs) and left out of the statistics;
-  in turbulence each run records the slots whose climb margin ``check`` warns is
-  below 1.5 sigma_w of the vertical gusts (``gust_thin``), and with
+  in turbulence each run records the slots whose climb or descent margin ``check``
+  warns is below 1.5 sigma_w of the vertical gusts (``gust_thin``), and with
   ``--gust-margin`` such a formation is not flown in that weather (``+N below the
   gust margin``);
 * ``kp 0.5, ka 0.3``, 80 s at dt = 0.01 s, JSBSim at 100 Hz, seeded initial
@@ -80,7 +80,7 @@ sys.path.insert(0, str(ROOT))
 from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
 from fwformation.analysis.sweep import SweepError  # noqa: E402
 from fwformation.cli.progress import progress_bar  # noqa: E402
-from fwformation.formation.envelope import GUST_CLIMB_MARGIN  # noqa: E402
+from fwformation.formation.envelope import GUST_POWER_MARGIN  # noqa: E402
 
 AIRFRAMES = ("aerosonde", "c172p", "J3Cub")
 WEATHER = ("calm", "crosswind", "light", "moderate")
@@ -249,7 +249,8 @@ def fly(task: dict) -> dict:
     if task["kind"] != "named" and task["inner_loop"] != "kinematic" and (any(env.wind_ned_mps) or env.turbulence != "none"):
         # drawn feasible in calm air; in a steady wind a slot's airspeed moves round the turn (downwind slower):
         # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart. In
-        # turbulence, the slots `check` warns have less climb margin than GUST_CLIMB_MARGIN sigma_w are recorded, and
+        # turbulence, the slots `check` warns have less climb or descent margin than GUST_POWER_MARGIN sigma_w are
+        # recorded, and
         # with --gust-margin that formation is not flown either
         from fwformation.backends.jsbsim.airframe import envelope_report
 
@@ -260,7 +261,7 @@ def fly(task: dict) -> dict:
             return {**head, "agents": scn.dag.n, "status": "infeasible", "message": why, "t_end_s": 0.0,
                     "worst_rms_2nd_half_m": None, "worst_time_to_1m_s": None, "wall_s": time.perf_counter() - t0}
         if task.get("gust_margin") and head["gust_thin"]:
-            why = (f"{', '.join(head['gust_thin'])}: climb margin below {GUST_CLIMB_MARGIN:g} sigma_w "
+            why = (f"{', '.join(head['gust_thin'])}: climb or descent margin below {GUST_POWER_MARGIN:g} sigma_w "
                    f"(check --backend jsbsim warns)")
             return {**head, "agents": scn.dag.n, "status": "thin", "message": why, "t_end_s": 0.0,
                     "worst_rms_2nd_half_m": None, "worst_time_to_1m_s": None, "wall_s": time.perf_counter() - t0}
@@ -485,8 +486,8 @@ def main(argv=None) -> int:
                     help="progress bar over the runs on stderr (auto: when it is a terminal)")
     ap.add_argument("--named", action="store_true", help="also the near-stall case (ka 1.0, 0.3) and paper_5_helix")
     ap.add_argument("--gust-margin", action="store_true",
-                    help=f"in turbulence, fly only the formations whose every slot keeps {GUST_CLIMB_MARGIN:g} sigma_w of "
-                    "climb margin (the others, which `check --backend jsbsim` warns about, are counted apart)")
+                    help=f"in turbulence, fly only the formations whose every slot keeps {GUST_POWER_MARGIN:g} sigma_w of "
+                    "climb and of descent margin (the others, which `check --backend jsbsim` warns about, are counted apart)")
     ap.add_argument("--override", metavar="JSON", help='for experiments: airframe data changed in every run, '
                     'e.g. \'{"energy": {"v_bw": 2.0}}\' (not for the docs table)')
     ap.add_argument("--backend-set", metavar="JSON",

@@ -24,8 +24,8 @@ The limits a slot's command is saturated to (Theorem 2's ``|omega| <= alpha``,
 Margins (:func:`envelope_margins`): a warning when a slot needs an airspeed
 within 5 % of an envelope edge, a bank beyond 80 % of the limit, or a climb
 beyond 80 % of what the thrust gives at that speed; in turbulence, also when
-its least climb margin is less than :data:`GUST_CLIMB_MARGIN` times the
-vertical gusts' RMS (``fwformation.backends.jsbsim.airframe.envelope_report``,
+its least climb or descent margin is less than :data:`GUST_POWER_MARGIN` times
+the vertical gusts' RMS (``fwformation.backends.jsbsim.airframe.envelope_report``,
 which knows the weather).
 """
 
@@ -39,7 +39,7 @@ import numpy as np
 from fwformation.constants import GRAVITY_MPS2
 from fwformation.formation.control import Limits
 
-__all__ = ["SPEED_MARGIN", "BANK_MARGIN", "CLIMB_MARGIN", "GUST_CLIMB_MARGIN", "turn_acceleration_limit", "climb_rate_limit",
+__all__ = ["SPEED_MARGIN", "BANK_MARGIN", "CLIMB_MARGIN", "GUST_POWER_MARGIN", "turn_acceleration_limit", "climb_rate_limit",
            "envelope_controller_limits", "with_envelope_limits"]
 
 #: a warning when the needed airspeed is within this fraction of an envelope edge
@@ -48,10 +48,10 @@ SPEED_MARGIN = 0.05
 BANK_MARGIN = 0.80
 #: a warning when the needed climb rate is beyond this fraction of the full-power climb
 CLIMB_MARGIN = 0.80
-#: in turbulence, a warning when a slot's least climb margin (full-power climb less its climb) is below this many
-#: RMS of the vertical gusts: chosen on the random formations of seeds 0-8, and on seeds 9-24 the J3Cub's and the
-#: C172R's formations below it gave larger errors in moderate turbulence (docs/flight_control.md, round 7)
-GUST_CLIMB_MARGIN = 1.5
+#: in turbulence, a warning when a slot's least climb margin (full-power climb less its climb) or descent margin
+#: (idle descent less its descent) is below this many RMS of the vertical gusts (docs/flight_control.md, rounds 7
+#: and 8: chosen on the climb side on seeds 0-8, tested on seeds 9-24; both sides tested on seeds 25-40)
+GUST_POWER_MARGIN = 1.5
 
 
 def turn_acceleration_limit(limits: dict) -> float:

@@ -77,7 +77,7 @@ def test_gust_margin_records_the_thin_slots_and_leaves_the_formation_out_when_as
     assert flown["status"] == "ok" and "F5" in flown["gust_thin"], flown
     left = rb.fly({**task, "weather": "moderate", "gust_margin": True})
     assert left["status"] == "thin" and left["worst_rms_2nd_half_m"] is None and left["message"].startswith(
-        ", ".join(flown["gust_thin"]) + ": climb margin below 1.5 sigma_w"), left
+        ", ".join(flown["gust_thin"]) + ": climb or descent margin below 1.5 sigma_w"), left
     calm = rb.fly({**task, "weather": "calm", "gust_margin": True})  # no turbulence, nothing to warn of
     assert calm["status"] == "ok" and "gust_thin" not in calm
     row = next(x for x in rb.table([left, {**flown, "case": 0}], ["energy"]).splitlines() if "| moderate |" in x)

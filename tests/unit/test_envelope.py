@@ -229,3 +229,24 @@ def test_an_infeasible_climb_gets_no_gust_warning_on_top(tmp_path):
     rep = _margins(scn)
     gust_margin_warnings(scn, rep)
     assert all(a.problems and not any("sigma_w" in w for w in a.warnings) for a in rep.agents)
+
+
+@pytest.mark.parametrize("descent, warned", [(2.0, True), (1.735, True), (1.635, False)])
+def test_in_turbulence_a_descent_margin_below_1_5_sigma_w_is_a_warning(tmp_path, descent, warned):
+    from fwformation.backends.jsbsim.airframe import gust_margin_warnings
+
+    # the slots' idle descent is 4 m/s (AERO): a descent of d leaves 4 - d, against the line 1.5 x 1.5433 = 2.315 m/s
+    sw = 0.1 * 30.0 * 1852.0 / 3600.0
+    theta = -math.degrees(math.asin(descent / 24.0))
+    text = ONE.format(r=0.0, theta=theta, alpha=5.0).replace("position: [0, 0, -200]", "position: [0, 0, -300]")
+    scn = load_scenario(write(tmp_path, text + "environment: {turbulence: moderate}\n", name="t.yaml"))
+    rep = _margins(scn)
+    ids = gust_margin_warnings(scn, rep)
+    assert ids == ([a.id for a in rep.agents] if warned else [])
+    for a in rep.agents:
+        gust = [w for w in a.warnings if "sigma_w" in w]
+        assert len(gust) == int(warned), a.warnings
+        if warned:
+            m = 4.0 - descent
+            assert gust[0].startswith(f"6-DOF margin: descent margin {m:.2f} m/s is {m / sw:.2f} sigma_w")
+            assert f"an updraft of {m / sw:.2f} RMS takes it all" in gust[0]

@@ -258,7 +258,7 @@ def envelope_report(scn, report=None):
 
 def gust_margin_warnings(scn, report) -> list:
     """In turbulence, a warning on each agent whose least climb margin or least descent margin is below
-    :data:`~fwformation.formation.envelope.GUST_CLIMB_MARGIN` RMS of the vertical gusts (MIL-HDBK-1797's, at the
+    :data:`~fwformation.formation.envelope.GUST_POWER_MARGIN` RMS of the vertical gusts (MIL-HDBK-1797's, at the
     reference's mean altitude: :func:`fwformation.backends.atmosphere.scenario_turbulence`): a downdraft of that
     many RMS takes the whole climb margin, an updraft the whole descent margin (at idle the aircraft can then only
     gain speed). Nothing in calm air.
@@ -269,7 +269,7 @@ def gust_margin_warnings(scn, report) -> list:
         The ids of the agents warned.
     """
     from fwformation.backends.atmosphere import scenario_turbulence
-    from fwformation.formation.envelope import GUST_CLIMB_MARGIN
+    from fwformation.formation.envelope import GUST_POWER_MARGIN
 
     params, h = scenario_turbulence(scn)
     if params is None or not params.sigma_w_mps > 0:
@@ -279,13 +279,13 @@ def gust_margin_warnings(scn, report) -> list:
     for a in report.agents:
         if a.problems:
             continue
-        for what, m, gust in (("climb", a.climb_margin_mps, "downdraft"), ("descent", a.descent_margin_mps, "updraft")):
-            if m is not None and m < GUST_CLIMB_MARGIN * sw:
+        for what, m, gust in (("climb", a.climb_margin_mps, "a downdraft"), ("descent", a.descent_margin_mps, "an updraft")):
+            if m is not None and m < GUST_POWER_MARGIN * sw:
                 if a.id not in warned:
                     warned.append(a.id)
                 a.warnings.append(f"6-DOF margin: {what} margin {m:.2f} m/s is {m / sw:.2f} sigma_w, less than "
-                                  f"{GUST_CLIMB_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
-                                  f"{scn.environment.turbulence} turbulence at {h:.0f} m): a {gust} of {m / sw:.2f} RMS "
+                                  f"{GUST_POWER_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
+                                  f"{scn.environment.turbulence} turbulence at {h:.0f} m): {gust} of {m / sw:.2f} RMS "
                                   "takes it all; held-out random formations with less kept their slots worse in "
                                   "turbulence (docs/flight_control.md, round 7)")
     return warned
