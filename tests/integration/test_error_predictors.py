@@ -47,6 +47,10 @@ def test_a_helix_climb_margin_is_the_closed_form(helix):
     delta = math.acos(abs(w_ned[2]) / np.linalg.norm(w_ned))
     assert 0 < delta < 1e-4 and climb > 0.05
     assert m["climb_margin"] == pytest.approx(expected, abs=2.01 * max(speeds) * delta)
+    # the idle descent at the slot's airspeed less its descent (a climb: minus a negative descent)
+    dtable = np.asarray(lim["descent_rate_table"], dtype=float)
+    d_expected = min(np.interp(s, dtable[:, 0], dtable[:, 1]) for s in speeds) + climb
+    assert m["descent_margin"] == pytest.approx(d_expected, abs=2.01 * max(speeds) * delta)
     lo, hi = lim["airspeed_envelope_mps"]
     assert m["slow_margin"] == pytest.approx(min(speeds) - lo, abs=1e-6)
     assert m["fast_margin"] == pytest.approx(hi - max(speeds), abs=1e-6)
@@ -61,6 +65,7 @@ def test_sigma_w_is_mil_hdbk_at_the_helix_mean_altitude(helix):
     sigma = mil_turbulence(mean_alt, "moderate", "von_karman").sigma_w_mps
     assert m["sigma_w"] == pytest.approx(sigma, rel=1e-3)
     assert m["climb_margin / sigma_w"] == pytest.approx(m["climb_margin"] / m["sigma_w"], rel=1e-12)
+    assert m["power_margin / sigma_w"] == pytest.approx(min(m["climb_margin"], m["descent_margin"]) / m["sigma_w"])
     assert ep.formation_margins(data, "calm")["sigma_w"] == 0.0
     assert ep.formation_margins(data, "calm")["climb_margin / sigma_w"] is None
 
