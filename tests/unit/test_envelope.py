@@ -250,3 +250,30 @@ def test_in_turbulence_a_descent_margin_below_1_5_sigma_w_is_a_warning(tmp_path,
             m = 4.0 - descent
             assert gust[0].startswith(f"6-DOF margin: descent margin {m:.2f} m/s is {m / sw:.2f} sigma_w")
             assert f"an updraft of {m / sw:.2f} RMS takes it all" in gust[0]
+
+
+def test_check_cli_warns_of_a_thin_gust_margin_with_the_printed_numbers(capsys, tmp_path):
+    import yaml
+
+    import robustness
+
+    # round 6's 4.52 m J3Cub formation in moderate turbulence: every slot's climb margin is below 1.5 sigma_w
+    data = robustness.random_scenario([5, 2, 4], "J3Cub", "helix", 80.0)
+    data["environment"] = {"turbulence": "moderate"}
+    path = write(tmp_path, yaml.safe_dump(data, sort_keys=False), name="s5c4.yaml")
+    code, out, err = run_cli(capsys, "check", str(path), "--backend", "jsbsim")
+    assert code == 0, err
+    sw = float(out.split("sigma_w ")[1].split(" m/s")[0])
+    lines = out.splitlines()
+    warned = 0
+    for i, x in enumerate(lines):
+        if "6-DOF power margins" in x:
+            cm = float(x.split("climb ")[1].split(" m/s")[0])
+            below = cm < 1.5 * sw - 0.01  # both printed to two decimals: keep clear of the line
+            gust = [w for w in lines[i + 1:i + 4] if "WARNING" in w and "sigma_w, less than 1.5" in w]
+            if below:
+                assert gust and f"climb margin {cm:.2f} m/s is " in gust[0], lines[i:i + 4]
+                ratio = float(gust[0].split(f"climb margin {cm:.2f} m/s is ")[1].split(" sigma_w")[0])
+                assert ratio == pytest.approx(cm / sw, abs=0.01)  # each printed to two decimals
+                warned += 1
+    assert warned >= 5 and f"({warned} thin margins: see WARNING)" in out

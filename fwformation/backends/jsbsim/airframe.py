@@ -287,7 +287,7 @@ def gust_margin_warnings(scn, report) -> list:
                                   f"{GUST_POWER_MARGIN:g} times the vertical gusts' RMS ({sw:.2f} m/s, "
                                   f"{scn.environment.turbulence} turbulence at {h:.0f} m): {gust} of {m / sw:.2f} RMS "
                                   "takes it all; held-out random formations with less kept their slots worse in "
-                                  "turbulence (docs/flight_control.md, round 7)")
+                                  "turbulence (docs/flight_control.md, rounds 7 and 8)")
     return warned
 
 
