@@ -250,8 +250,7 @@ def fly(task: dict) -> dict:
         # drawn feasible in calm air; in a steady wind a slot's airspeed moves round the turn (downwind slower):
         # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart. In
         # turbulence, the slots `check` warns have less climb or descent margin than GUST_POWER_MARGIN sigma_w are
-        # recorded, and
-        # with --gust-margin that formation is not flown either
+        # recorded, and with --gust-margin that formation is not flown either
         from fwformation.backends.jsbsim.airframe import envelope_report
 
         rep = envelope_report(scn)
@@ -559,7 +558,7 @@ def main(argv=None) -> int:
         return 2
     wall = time.perf_counter() - t0
     for r in results:
-        if r["status"] != "ok":
+        if r["status"] not in ("ok", "thin"):  # the formations below the gust margin are counted in the table
             print(f"  {r['label']} {r['weather']} {r['inner_loop']}: {r['status']} at {r['t_end_s']:.1f} s: {r['message']}",
                   file=sys.stderr)
     text = table(results, loops)

@@ -50,7 +50,7 @@ BANK_MARGIN = 0.80
 CLIMB_MARGIN = 0.80
 #: in turbulence, a warning when a slot's least climb margin (full-power climb less its climb) or descent margin
 #: (idle descent less its descent) is below this many RMS of the vertical gusts (docs/flight_control.md, rounds 7
-#: and 8: chosen on the climb side on seeds 0-8, tested on seeds 9-24; both sides tested on seeds 25-40)
+#: and 8: chosen on the climb side on seeds 0-8, tested on seeds 9-24; both sides tested on seeds 25-88)
 GUST_POWER_MARGIN = 1.5
 
 
