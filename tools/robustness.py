@@ -251,10 +251,10 @@ def fly(task: dict) -> dict:
         # what `check --backend jsbsim` calls infeasible in this wind is not flown, and is counted apart. In
         # turbulence, the slots `check` warns have less climb or descent margin than GUST_POWER_MARGIN sigma_w are
         # recorded, and with --gust-margin that formation is not flown either
-        from fwformation.backends.jsbsim.airframe import envelope_report
+        from fwformation.backends.jsbsim.airframe import envelope_report, gust_margin_warnings
 
-        rep = envelope_report(scn)
-        head["gust_thin"] = [a.id for a in rep.agents if any("sigma_w" in w for w in a.warnings)]
+        rep = envelope_report(scn, gust_warnings=False)
+        head["gust_thin"] = gust_margin_warnings(scn, rep)
         if not rep.feasible:
             why = next((f"{a.id}: {p}" for a in rep.agents for p in a.problems), "infeasible")
             return {**head, "agents": scn.dag.n, "status": "infeasible", "message": why, "t_end_s": 0.0,
@@ -282,6 +282,13 @@ def run_all(tasks: list, workers: int, bar=None, scheduler: str | None = None) -
     scheduler (``tcp://HOST:8786``, fwformation installed on each: the version is checked); the results in the
     tasks' order. ``bar``, a progress bar (``fwformation.cli.progress``) or None, advances as each run ends."""
     results = [None] * len(tasks)
+
+    def collect(futures, completed):  # futures: {future: task index}
+        for fut in completed(list(futures)):
+            results[futures[fut]] = fut.result()
+            if bar is not None:
+                bar.update(1)
+
     try:
         if scheduler:
             import cloudpickle
@@ -292,18 +299,10 @@ def run_all(tasks: list, workers: int, bar=None, scheduler: str | None = None) -
             if __name__ != "__main__":  # a module of tools/, not installed on the workers: its functions go by value
                 cloudpickle.register_pickle_by_value(sys.modules[__name__])
             with dask_client(scheduler=scheduler) as client:
-                futures = {client.submit(fly, t, pure=False): i for i, t in enumerate(tasks)}
-                for fut in dask_completed(list(futures)):
-                    results[futures[fut]] = fut.result()
-                    if bar is not None:
-                        bar.update(1)
+                collect({client.submit(fly, t, pure=False): i for i, t in enumerate(tasks)}, dask_completed)
         elif workers > 1:
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(fly, t): i for i, t in enumerate(tasks)}
-                for fut in as_completed(futures):
-                    results[futures[fut]] = fut.result()
-                    if bar is not None:
-                        bar.update(1)
+                collect({pool.submit(fly, t): i for i, t in enumerate(tasks)}, as_completed)
         else:
             for i, t in enumerate(tasks):
                 results[i] = fly(t)

@@ -222,7 +222,7 @@ _XML_OK: set = set()
 _MAX_XML_BYTES = 20_000_000
 
 
-def envelope_report(scn, report=None):
+def envelope_report(scn, report=None, gust_warnings: bool = True):
     """``fwformation check --backend jsbsim``'s report: the scenario's feasibility check with each flown
     agent's airframe envelope added (:func:`fwformation.formation.ideal.envelope_check`; a virtual root is
     not flown and keeps the scenario's limits) and, in turbulence, the warnings of :func:`gust_margin_warnings`.
@@ -232,6 +232,8 @@ def envelope_report(scn, report=None):
     scn : Scenario
     report : CheckReport, optional
         The kinematic check of ``scn`` (:func:`fwformation.formation.ideal.check_scenario`); made when not given.
+    gust_warnings : bool, optional
+        Add :func:`gust_margin_warnings` (default); False leaves them to the caller, which wants their agents' ids.
 
     Returns
     -------
@@ -252,7 +254,8 @@ def envelope_report(scn, report=None):
         return find_airframe(scn.agents[k].aircraft or scn.backend.aircraft).limits
 
     rep = envelope_check(scn, check_scenario(scn) if report is None else report, limits_of)
-    gust_margin_warnings(scn, rep)
+    if gust_warnings:
+        gust_margin_warnings(scn, rep)
     return rep
 
 
