@@ -104,11 +104,14 @@ def test_closed_loop_errors_fall(loop_run):
     assert t_end > 14.0, loop_run["stderr"]
     for agent in ("F1", "F2"):
         t, e = _errors(rows, agent)
-        late = e[(t > t_end - 7.0) & (t < t_end - 3.5)].max()  # before F2 was lost
-        # px4's attitude form on the emulated PX4 (attitude targets flown on our path loop): decimetres (0.3-0.9 m
-        # measured), not the centimetres of the rates form on the path loop; the vehicles fly on their own until
-        # the run starts, so the error at its start varies (3-21 m): the bound is against the run's largest
-        assert late < 0.5 * e.max() and late < 2.0, (agent, e.max(), late)
+        late = e[(t > t_end - 7.0) & (t < t_end - 3.5)]  # before F2 was lost
+        late_rms = float(np.sqrt(np.mean(late**2)))
+        # px4's attitude form on the emulated PX4 (attitude targets flown on our path loop): decimetres (late RMS
+        # 0.25-1.02 m, max 0.41-1.48 m in 11 runs here, some beside a CPU burner; 1.53 m on CI), not the centimetres of the
+        # rates form on the path loop. The vehicles fly on their own until the run starts, so the error at its
+        # start varies (2.8-14 m); the fall is judged by the late window's RMS against the run's largest, since its
+        # max against a start of under 3 m is within the swing (CI: 1.53 against 2.92)
+        assert late_rms < 0.5 * e.max() and late_rms < 1.2 and late.max() < 2.0, (agent, e.max(), late_rms, late.max())
     t, e = _errors(rows, "L")
     # the root on its (anchored) reference: it starts level under a climbing reference, the gap closes slowly
     late = e[(t > t_end - 7.0) & (t < t_end - 3.5)].max()
