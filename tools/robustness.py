@@ -10,7 +10,8 @@
 For every airframe (default ``aerosonde, c172p, J3Cub``) it draws ``N`` random
 formations inside the airframe's envelope (:func:`random_scenario`, seeded:
 case ``i`` of airframe ``a`` is ``numpy.random.default_rng([seed, a, i])``, the
-same formation in every weather and for every inner loop):
+same formation in every weather, for every inner loop and whichever other airframes
+are in the run: :func:`seed_index`):
 
 * 4-7 aircraft, a random DAG (each follower takes one parent, or with
   probability 0.4 two, among the last three agents before it; random convex
@@ -78,7 +79,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fwformation.analysis.stats import cases_for_upper_bound, goal_verdict, quantile_bounds  # noqa: E402
-from fwformation.analysis.sweep import SweepError  # noqa: E402
+from fwformation.analysis.sweep import SweepError, check_scheduler_address  # noqa: E402
 from fwformation.cli.progress import progress_bar  # noqa: E402
 from fwformation.formation.envelope import GUST_POWER_MARGIN  # noqa: E402
 
@@ -106,11 +107,28 @@ def environment(weather: str, field: str = "jsbsim") -> dict:
 
 
 # ------------------------------------------------------------------ the generator
+# the seed indices of the other airframes the docs' tables fly (their places in the docs' five-airframe runs)
+TABLE_AIRFRAMES = {"c172r": 3, "t6texan2": 4}
+
+
 def seed_index(airframes) -> dict:
-    """Each airframe's index ``a`` in its formations' seeds ``[seed, a, i]``: the bundled ones (:data:`AIRFRAMES`)
-    by their place there, any other (a tuned one) after them, in sorted order of the others in the run."""
-    others = sorted(set(airframes) - set(AIRFRAMES))
-    return {af: (AIRFRAMES.index(af) if af in AIRFRAMES else len(AIRFRAMES) + others.index(af)) for af in airframes}
+    """Each airframe's index ``a`` in its formations' seeds ``[seed, a, i]``, the same whichever others are in the
+    run: the bundled ones (:data:`AIRFRAMES`) by their place there, those of the docs' tables by
+    :data:`TABLE_AIRFRAMES`, any other by its name (``5 + crc32(name) mod 10**6``)."""
+    import zlib
+
+    def index(af):
+        if af in AIRFRAMES:
+            return AIRFRAMES.index(af)
+        if af in TABLE_AIRFRAMES:
+            return TABLE_AIRFRAMES[af]
+        return len(AIRFRAMES) + len(TABLE_AIRFRAMES) + zlib.crc32(af.encode()) % 10**6
+
+    out = {af: index(af) for af in airframes}
+    clash = [(a, b) for a in out for b in out if a < b and out[a] == out[b]]
+    if clash:
+        raise ValueError(f"airframes {clash[0][0]!r} and {clash[0][1]!r} would draw the same formations")
+    return out
 
 
 MAX_LEVEL = 3  # the deepest follower level (the root is level 0), as in the paper's 10-UAV example
@@ -503,6 +521,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.pool:
         return _pool(args.pool)
+    if args.scheduler:
+        try:
+            check_scheduler_address(args.scheduler)  # refused before any formation is drawn
+        except SweepError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     try:
         seeds = [int(x) for x in args.seed.split(",") if x.strip()]
     except ValueError:

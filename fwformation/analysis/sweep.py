@@ -630,6 +630,31 @@ class _workers_ignore_signals:
         return False
 
 
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it has the form of a Dask scheduler address (``tcp://HOST:PORT``, or ``HOST:PORT``), without
+    connecting: so that a mistyped one is refused before anything is planned or written.
+
+    Raises
+    ------
+    SweepError
+        Not an address Dask can connect to: an unknown scheme, no host, no port, or a port outside 1-65535.
+    """
+    from distributed.comm import get_address_host_port
+
+    def refuse(why: str):
+        raise SweepError(f"--scheduler: {address!r} is not a Dask scheduler address such as tcp://HOST:8786 ({why})")
+
+    try:
+        host, port = get_address_host_port(str(address))
+    except (ValueError, TypeError) as exc:
+        refuse(str(exc))
+    if not host:
+        refuse("no host")
+    if not 1 <= port <= 65535:
+        refuse(f"port {port} is outside 1-65535")
+    return address
+
+
 class dask_client:
     """A Dask client as a context manager: a LocalCluster of worker processes, or an existing scheduler.
 
@@ -651,6 +676,7 @@ class dask_client:
         from distributed import Client, LocalCluster
 
         if self.scheduler:
+            check_scheduler_address(self.scheduler)
             try:
                 self.client = Client(self.scheduler, timeout="20s")
             except (ValueError, TypeError) as exc:  # not an address at all (an unreachable one is an OSError)

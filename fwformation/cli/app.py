@@ -347,6 +347,13 @@ def cmd_sweep(args) -> int:
         raise CliError(f"--workers: must be >= 1, got {args.workers}")
     if args.workers is not None and args.scheduler:
         raise CliError("--workers: applies to the local cluster only, not with --scheduler (the scheduler has its workers)")
+    if args.scheduler:
+        from fwformation.analysis.sweep import check_scheduler_address
+
+        try:
+            check_scheduler_address(args.scheduler)
+        except SweepError as exc:
+            raise CliError(str(exc)) from None
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise CliError(f"--duration: must be a positive number of seconds, got {args.duration:g}")
     acmi = {"origin": _acmi_options(args), "rate_hz": 10.0} if args.acmi else None

@@ -140,4 +140,17 @@ def test_run_all_on_a_dask_scheduler_gives_the_local_runs_numbers(rb, capsys):
     done = subprocess.run([sys.executable, "-c", code], input=blob, capture_output=True, env=env, timeout=120)
     assert done.returncode == 0 and done.stdout.decode().split() == ["fly", "robustness"], done.stderr.decode()[-500:]
     assert rb.main(["--cases", "1", "--airframes", "aerosonde", "--weather", "calm", "--scheduler", "foo bar"]) == 2
-    assert "error: --scheduler: 'foo bar' is not a Dask scheduler address" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("error: --scheduler: 'foo bar' is not a Dask scheduler address") and " runs on " not in err, err
+
+
+def test_an_airframes_formations_do_not_depend_on_the_others_in_the_run(rb):
+    # the docs' tables: the five-airframe runs, the C172R alone, the J3Cub with the C172R
+    five = rb.seed_index(["aerosonde", "c172p", "J3Cub", "t6texan2", "c172r"])
+    assert five == {"aerosonde": 0, "c172p": 1, "J3Cub": 2, "c172r": 3, "t6texan2": 4}
+    assert rb.seed_index(["t6texan2"]) == {"t6texan2": 4} and rb.seed_index(["c172r"]) == {"c172r": 3}
+    assert rb.seed_index(["J3Cub", "c172r"]) == {"J3Cub": 2, "c172r": 3}
+    # any other airframe by its name alone: the same with or without the others, and not one of theirs
+    alone = rb.seed_index(["f16"])["f16"]
+    assert rb.seed_index(["aerosonde", "f16", "zz"])["f16"] == alone and alone >= 5
+    assert rb.seed_index(["zz"])["zz"] != alone

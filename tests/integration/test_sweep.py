@@ -302,8 +302,15 @@ def test_an_existing_scheduler_is_used_as_is(capsys, tmp_path, dask2):
     assert code == 2 and "--workers: applies to the local cluster only" in err
 
 
-def test_a_scheduler_that_is_not_an_address_is_an_input_error(capsys, tmp_path):
-    code, _, err = run_cli(capsys, "sweep", write(tmp_path, MC), "--scheduler", "foo bar", "--out", tmp_path / "o")
+@pytest.mark.parametrize("address, why", [
+    ("foo bar", "missing port number"), ("tcp://host", "missing port number"), ("udp://host:8786", "unknown address scheme"),
+    ("tcp://:8786", "no host"), ("tcp://host:99999", "port 99999 is outside 1-65535"), ("tcp://host:x", "invalid literal"),
+])
+def test_a_scheduler_that_is_not_an_address_is_an_input_error(capsys, tmp_path, address, why):
+    out = tmp_path / "o"
+    code, stdout, err = run_cli(capsys, "sweep", write(tmp_path, MC), "--scheduler", address, "--out", out)
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert lines[0].startswith("error: --scheduler: 'foo bar' is not a Dask scheduler address such as tcp://HOST:8786")
+    assert lines[0].startswith(f"error: --scheduler: {address!r} is not a Dask scheduler address such as tcp://HOST:8786")
+    assert why in lines[0], lines[0]
+    assert stdout == "" and not out.exists()  # refused before the plan is made or the directory is created
