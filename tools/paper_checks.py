@@ -198,6 +198,7 @@ def arctan_branch(n: int = 100000, seed: int = 0) -> dict:
     w = rng.uniform(-0.3, 0.3, size=(n, 3))
     v = np.zeros((n, 3))
     v[:, 0] = rng.uniform(15, 30, size=n)
+    v_all = v
     p = rng.uniform(-150, 150, size=(n, 3))
     tau = slot_velocity(w, v, p)
     keep = np.linalg.norm(tau, axis=-1) > 1e-6
@@ -208,6 +209,12 @@ def arctan_branch(n: int = 100000, seed: int = 0) -> dict:
         vx = np.einsum("...ji,...j->...i", R, tau)[:, 0]
         out[form] = {"backwards_frac": float(np.mean(vx < 0)), "min_vx_mps": float(vx.min())}
     out["tau_x_negative_frac"] = float(np.mean(tau[:, 0] < 0))
+
+    def ball(radius):  # uniform in the ball's volume
+        x = rng.normal(size=(n, 3))
+        return radius * x / np.linalg.norm(x, axis=1, keepdims=True) * rng.uniform(0, 1, size=(n, 1)) ** (1 / 3)
+
+    out["tau_x_negative_frac_ball"] = float(np.mean(slot_velocity(ball(0.3), v_all, ball(150.0))[:, 0] < 0))
     return out
 
 
@@ -228,9 +235,11 @@ def main(argv=None) -> int:
             print(f"{name:<18}{label:<38}{r['final_max_m']:>13.3g}{r['rms_2nd_half_max_m']:>16.3g}{r['wall_s']:>8.2f}")
     b = results["theorem1_branch"]
     print(
-        f"Theorem 1 on 1e5 random slots (|p| <= 150 m, |w| <= 0.3 rad/s, v 15-30 m/s): tau_x < 0 in "
+        f"Theorem 1 on 1e5 random slots (each component of p in +-150 m and of w in +-0.3 rad/s, uniform; "
+        f"v 15-30 m/s): tau_x < 0 in "
         f"{100 * b['tau_x_negative_frac']:.2f} %; paper arctan flies backwards in {100 * b['paper']['backwards_frac']:.2f} % "
-        f"(min v_F^x {b['paper']['min_vx_mps']:.1f} m/s), atan2 in {100 * b['atan2']['backwards_frac']:.2f} %"
+        f"(min v_F^x {b['paper']['min_vx_mps']:.1f} m/s), atan2 in {100 * b['atan2']['backwards_frac']:.2f} %; "
+        f"with p and w uniform in balls of 150 m and 0.3 rad/s, tau_x < 0 in {100 * b['tau_x_negative_frac_ball']:.2f} %"
     )
     results["table1_explained"] = table1_explained()
     _print_table1(results["table1_explained"])

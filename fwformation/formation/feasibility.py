@@ -136,15 +136,23 @@ def nonholonomic_residual(omega_L, v_L, p_bar, R_bar) -> np.ndarray:
 def identity_feasible(omega_L, p_bar, v_L=None, rule: str = "exact", tol: float = 1e-9):
     """Whether ``R_bar = I`` is feasible for the slot (Corollary 1).
 
+    ``R_bar = I`` is feasible iff the slot's velocity ``tau = omega_L x p_bar + v_L`` (Lemma 2) has no
+    component along the parent's y and z axes, and points forward. For a nonholonomic parent
+    (``v_L = (v, 0, 0)``) that is ``(omega_L x p_bar)_{y,z} = 0``; a virtual parent of several
+    (Definition 2) also slips sideways (its exact twist, :func:`fwformation.formation.topology`'s, has
+    ``v_L^{y,z} != 0``), and then only the whole ``tau`` decides.
+
     Parameters
     ----------
     omega_L, p_bar : array, shape (..., 3)
     v_L : array, shape (..., 3), optional
-        With it, the exact rule also asks for forward flight, ``tau_x > 0``.
+        The parent's linear velocity (m/s, its body frame). With it, the exact rule tests
+        ``tau_{y,z} = 0`` and forward flight ``tau_x > 0``; without it the parent is taken as
+        nonholonomic and only ``(omega_L x p_bar)_{y,z} = 0`` is tested.
     rule : {"exact", "paper"}
-        ``"exact"``: ``(omega_L x p_bar)_{y,z} = 0`` (necessary and sufficient
-        for a nonholonomic parent); ``"paper"``: Corollary 1 as printed,
-        ``omega_L = 0`` or ``omega_L^x = p_bar^x = 0`` (sufficient only).
+        ``"exact"``: the rule above (necessary and sufficient); ``"paper"``: Corollary 1 as printed,
+        ``omega_L = 0`` or ``omega_L^x = p_bar^x = 0``, which is neither necessary (a slot on the turn's
+        axis is feasible) nor sufficient (it admits slots whose ``tau_x <= 0``: hovering or backwards).
     tol : float
         Absolute tolerance in m/s (exact) or rad/s and m (paper).
 
@@ -160,11 +168,11 @@ def identity_feasible(omega_L, p_bar, v_L=None, rule: str = "exact", tol: float 
         return still | planar
     if rule != "exact":
         raise ValueError(f"rule must be 'exact' or 'paper', got {rule!r}")
-    w = np.cross(omega_L, p_bar)
-    ok = np.all(np.abs(w[..., 1:]) <= tol, axis=-1)
-    if v_L is not None:
-        ok = ok & (slot_velocity(omega_L, v_L, p_bar)[..., 0] > tol)
-    return ok
+    if v_L is None:
+        w = np.cross(omega_L, p_bar)
+        return np.all(np.abs(w[..., 1:]) <= tol, axis=-1)
+    tau = slot_velocity(omega_L, v_L, p_bar)
+    return np.all(np.abs(tau[..., 1:]) <= tol, axis=-1) & (tau[..., 0] > tol)
 
 
 def max_separation(alpha_L, beta_L, beta_F) -> float:

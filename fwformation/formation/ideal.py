@@ -338,10 +338,10 @@ def check_scenario(scn) -> CheckReport:
             if not ac.identity_ok:
                 i = int(np.argmin(ok))
                 res = tau[i, 1:]
-                ac.problems.append(
-                    f"attitude: identity is not feasible at t = {ts[i]:g} s: the slot moves sideways at "
-                    f"({res[0]:.3g}, {res[1]:.3g}) m/s in the parent's y, z (Corollary 1 needs (omega x p_bar)_y,z = 0)"
-                )
+                how = (f"the slot moves sideways at ({res[0]:.3g}, {res[1]:.3g}) m/s in the parent's y, z"
+                       if np.any(np.abs(res) > 1e-6) else f"the slot moves at {tau[i, 0]:.3g} m/s along the parent's x")
+                ac.problems.append(f"attitude: identity is not feasible at t = {ts[i]:g} s: {how} (R_bar = I needs "
+                                   "tau_y,z = (omega_G x p_bar + v_G)_y,z = 0 and tau_x > 0)")
         # Theorem 2 with the parent's speed range (the virtual parent's, when several:
         # the union of theirs) and the formation's angular-speed bound, the
         # leader's alpha: in an RTI formation every agent turns at |omega_L|
@@ -351,6 +351,12 @@ def check_scenario(scn) -> CheckReport:
         if lim and root_lim and all(plims):
             alpha_p = root_lim.alpha_radps
             lo_p, hi_p = min(p.v_min_mps for p in plims), max(p.v_max_mps for p in plims)
+            if len(plims) > 1:
+                # a virtual parent is no UAV of the formation (Lemma 1's claim fails): its speed can leave its
+                # parents' range and its turn rate the leader's bound, so the range is widened to what it flies
+                vG = np.linalg.norm(xi_G[:, k, 3:], axis=-1)
+                lo_p, hi_p = min(lo_p, float(vG.min())), max(hi_p, float(vG.max()))
+                alpha_p = max(alpha_p, float(np.linalg.norm(xi_G[:, k, :3], axis=-1).max()))
             try:
                 ac.c2_m = max_separation(alpha_p, (lo_p, hi_p), (lim.v_min_mps, lim.v_max_mps))
                 ac.theorem2_ok = ac.offset_norm_m <= ac.c2_m

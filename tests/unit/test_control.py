@@ -343,3 +343,16 @@ def test_control_shape_errors():
         ct.rti_control(np.eye(3), np.zeros(6), np.eye(4), np.eye(4), 1.0, 1.0)
     with pytest.raises(ValueError, match=r"\(3,\)"):
         ct.rti_control(np.eye(4), np.zeros(3), np.eye(4), np.eye(4), 1.0, 1.0)
+
+
+def test_theorem3_alone_commands_backwards_flight_the_saturation_does_not():
+    """Theorem 3 gives no positive airspeed: a follower 60 m ahead of its slot behind a straight, level leader at
+    20 m/s (R_bar = I, g_CF a pure translation by 60 m along x) is commanded v_x = 20 - k_p 60 = -10 m/s in closed
+    form; the input saturation (Theorem 2's limits) is what keeps the command flyable."""
+    xi_L = np.array([0.0, 0.0, 0.0, 20.0, 0.0, 0.0])
+    g_bar = lie.se3_from_rp(np.eye(3), np.array([-10.0, 10.0, 0.0]))
+    g_F = g_bar @ lie.se3_exp(np.array([0.0, 0.0, 0.0, 60.0, 0.0, 0.0]))
+    u = ct.rti_control(np.eye(4), xi_L, g_F, g_bar, 0.5, 0.3)
+    assert u[3] == pytest.approx(20.0 - 0.5 * 60.0, abs=1e-9)
+    sat, active = ct.saturate(u, (0.6, 10.0, 35.0))
+    assert bool(active) and sat[3] == pytest.approx(10.0) and np.linalg.norm(sat[:3]) <= 0.6 + 1e-12

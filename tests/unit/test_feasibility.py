@@ -224,6 +224,28 @@ def test_eq32_comes_from_difference_not_sum():
     assert plus_err > 0.1
 
 
+def test_theorem1_where_eqs_27_28_are_zero_over_zero():
+    """tau_x = tau_y = 0 (a slot that moves along the parent's z axis): eq. (28) is arctan(0/0), against the
+    paper's remark that the construction has no singularity. The attitude exists (theta = -+pi/2, psi free) and
+    both forms give it: R_bar^T tau = (|tau|, 0, 0), checked by the matrix product."""
+    omega, vL, p = np.array([0.0, 0.2, 0.0]), np.array([20.0, 0.0, 0.0]), np.array([50.0, 0.0, -100.0])
+    tau = tau_of(omega, vL, p)
+    np.testing.assert_allclose(tau, [0.0, 0.0, -10.0], atol=1e-12)  # (omega x p)_x = 0.2 (-100) cancels v; _z = -0.2 * 50
+    for form in ("atan2", "paper"):
+        R, (_, theta, _) = fz.feasible_attitude(omega, vL, p, 0.0, form)
+        np.testing.assert_allclose(R.T @ tau, [10.0, 0.0, 0.0], atol=1e-12)
+        assert float(theta) == pytest.approx(np.pi / 2)
+
+
+def test_theorem1_part3_a_time_varying_twist_can_keep_the_formation_rti():
+    """Part 3 says a time-varying leader twist makes the pattern P-RTI; it need not: omega = (0, 0, 0.1 t),
+    v = 20 + 5 t and a slot straight below (p_bar = (0, 0, -7)) give tau = (20 + 5 t, 0, 0), so R_bar = I at
+    every t (RTI)."""
+    for t in np.linspace(0.0, 10.0, 11):
+        R, _ = fz.feasible_attitude([0.0, 0.0, 0.1 * t], [20.0 + 5.0 * t, 0.0, 0.0], [0.0, 0.0, -7.0])
+        np.testing.assert_allclose(R, np.eye(3), atol=1e-15)
+
+
 # ---------------------------------------------------------------- Corollary 1
 def test_identity_slot_along_rotation_axis_exact_vs_paper():
     # p_bar parallel to omega with omega_x != 0: omega x p = 0, so R_bar = I is feasible
@@ -249,6 +271,114 @@ def test_identity_not_feasible_generic_and_backwards():
     assert fz.identity_feasible(omega, p, rule="paper")
     assert fz.identity_feasible(omega, p)  # the constraint alone
     assert not fz.identity_feasible(omega, p, v_L=vL)  # but not forward flight
+
+
+@FAST
+@given(omega_st, pbar_st, speed_st, st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)))
+def test_identity_under_a_parent_that_slips_sideways(omega, p, v, lateral):
+    """A virtual parent's exact twist has v_y, v_z != 0 (Lemma 1's second claim fails): R_bar = I is decided by
+    the whole tau = omega x p + v, checked against Ad_{g_bar^-1} xi_L (lie.adjoint) with R_bar = I."""
+    assume(np.max(np.abs(lateral)) > 1e-3)
+    vL = np.array([v, *lateral])
+    cancel = np.array([v, *(-np.cross(omega, p)[1:])])  # a parent whose slip cancels the turn's at the slot
+    for parent in (vL, cancel):
+        xi_F = ad_inv_twist(np.eye(3), p, omega, parent)
+        truth = bool(np.max(np.abs(xi_F[4:])) <= 1e-9 and xi_F[3] > 1e-9)
+        assert bool(fz.identity_feasible(omega, p, v_L=parent)) == truth
+    # a slot on the turn's axis: (omega x p)_{y,z} = 0 (the nonholonomic parent's rule passes), but the slip is left
+    axis = 37.0 * omega
+    assert bool(fz.identity_feasible(omega, axis)) and not fz.identity_feasible(omega, axis, v_L=vL)
+    # the slip cancelled by the turn: the lateral terms of omega x p alone would refuse it
+    assume(np.max(np.abs(np.cross(omega, p)[1:])) > 1e-6 and cancel[0] + np.cross(omega, p)[0] > 1e-6)
+    assert not fz.identity_feasible(omega, p) and fz.identity_feasible(omega, p, v_L=cancel)
+
+
+def test_check_refuses_an_identity_slot_its_virtual_parent_slips_from(capsys, tmp_path):
+    """paper_5_helix's F3 (virtual parent a quarter of the way from F1 to L) with ``attitude: identity`` on the
+    virtual parent's turn axis: omega_G x p_bar = 0, but the virtual parent slips sideways, so R_bar = I makes F3
+    slip too. The virtual parent's twist here is the numerical derivative of Definition 2's g_G(t) (the rigid
+    helix: g_L(t) = exp(t xi_L)), not the module's formula; `check` must say infeasible with that slip."""
+    from fwformation.config.scenario import bundled_dir, load_scenario
+    from fwformation.formation import topology
+    from fwformation.formation.ideal import ideal_formation
+    from helpers import run_cli, write
+
+    src = (bundled_dir("scenarios") / "paper_5_helix.yaml").read_text()
+    scn = load_scenario(bundled_dir("scenarios") / "paper_5_helix.yaml")
+    xi_L = scn.reference.twist(np.zeros(1))[0]
+    h = ideal_formation(scn, xi_L)[0]
+    k1, kL = scn.dag.index("F1"), scn.dag.index("L")
+
+    def g_G(t):
+        g_L = lie.se3_exp(t * xi_L)
+        return topology.convex_combination(np.stack([g_L @ h[k1], g_L @ h[kL]]), [0.25])
+
+    dt = 1e-4
+    xi_G = lie.vee(np.linalg.inv(g_G(0.0)) @ (g_G(dt) - g_G(-dt)) / (2 * dt))
+    w, u = xi_G[:3], xi_G[3:]
+    assert np.max(np.abs(u[1:])) > 1e-3  # the virtual parent really slips: mm/s, not round-off
+    p = 20.0 * w / np.linalg.norm(w)  # on its turn axis: omega_G x p_bar = 0
+    line = "  - {id: F3, parents: [F1, L], weights: [0.25], offset: [-22, -22, 0],"
+    assert line in src
+    text = src.replace(line, "  - {id: F3, parents: [F1, L], weights: [0.25], offset: [%r, %r, %r], attitude: identity,"
+                       % tuple(float(x) for x in p))
+    code, out, err = run_cli(capsys, "check", write(tmp_path, text))
+    assert code == 1, (out, err)
+    tau = np.cross(w, p) + u
+    assert f"the slot moves sideways at ({tau[1]:.3g}, {tau[2]:.3g}) m/s in the parent's y, z" in out, out
+    assert "attitude: identity is not feasible" in out and "F3" in out
+
+
+VIRTUAL_SPEED = """\
+name: virtual-parent-speed
+duration: 10.0
+dt: 0.01
+reference:
+  v: 15.83
+  omega: [-0.2225, -0.0172, -0.1215]
+  initial: {position: [0, 0, -300], euler_deg: [0, 0, 0]}
+controller: {kp: 0.5, ka: 0.3}
+limits:
+  leader:   {alpha: 0.26, v: [15, 17]}
+  follower: {alpha: 1.0, v: [17, 20]}
+agents:
+  - {id: L, parents: []}
+  - {id: F1, parents: [L], offset: [24.88, -6.09, -29.58]}
+  - {id: F2, parents: [L], offset: [-33.89, -37.04, 38.19]}
+  - {id: F3, parents: [F1, F2], weights: [0.4219], offset: [-5, 0, 0], limits: {alpha: 1.0, v: [10, 30]}}
+"""
+
+
+def test_theorem2_widens_the_parent_range_to_what_a_virtual_parent_flies(capsys, tmp_path):
+    """Two parents at 18.41 and 18.21 m/s in a rigid turning formation: their virtual parent (Definition 2) flies
+    at 14.95 m/s, outside both (the numerical derivative of g_G(t), independent of the module's twist), so
+    Theorem 2's c2 for its child must use that speed, not only the parents' limits [17, 20]."""
+    import json
+
+    from fwformation.config.scenario import load_scenario
+    from fwformation.formation import topology
+    from fwformation.formation.ideal import ideal_formation
+    from helpers import run_cli, write
+
+    path = write(tmp_path, VIRTUAL_SPEED)
+    scn = load_scenario(path)
+    xi_L = scn.reference.twist(np.zeros(1))[0]
+    h = ideal_formation(scn, xi_L)[0]
+
+    def g_G(t):
+        g_L = lie.se3_exp(t * xi_L)
+        return topology.convex_combination(np.stack([g_L @ h[1], g_L @ h[2]]), [0.4219])
+
+    dt = 1e-4
+    xi_G = lie.vee(np.linalg.inv(g_G(0.0)) @ (g_G(dt) - g_G(-dt)) / (2 * dt))
+    speed_G = float(np.linalg.norm(xi_G[3:]))
+    parents = [float(fz.required_airspeed(xi_L[:3], xi_L[3:], scn.agents[k].offset_m)) for k in (1, 2)]
+    assert speed_G < min(parents) - 3.0 and min(parents) > 17.0  # below the parents and their limits
+    code, out, err = run_cli(capsys, "check", path, "--json")
+    assert code == 0, err
+    f3 = json.loads(out)["agents"][3]
+    # c2 = min(beta_L_lo - beta_F_lo, beta_F_hi - beta_L_hi) / alpha with beta_L = (|v_G|, 20), alpha the leader's
+    assert f3["theorem2_c2_m"] == pytest.approx(min(speed_G - 10.0, 30.0 - 20.0) / 0.26, rel=1e-5)
 
 
 def test_identity_feasible_bad_rule():
