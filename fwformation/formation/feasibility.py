@@ -22,11 +22,12 @@ Corrections to the paper (each has a test in ``tests/unit/test_feasibility.py``)
   controller calls too); :func:`feasible_attitude` is its batched wrapper.
 * In the proof of Theorem 1, eq. (32) is obtained from (30) cos(phi) **minus**
   (31) sin(phi), not plus; the result (32) itself is right.
-* Corollary 1 gives a sufficient condition (``omega_L = 0`` or
-  ``omega_L^x = p_bar^x = 0``). The exact condition for ``R_bar = I`` is
-  ``(omega_L x p_bar)_y = (omega_L x p_bar)_z = 0`` (with ``tau_x > 0``), which
-  also admits e.g. slots along the rotation axis; :func:`identity_feasible`
-  checks the exact one by default and the paper's with ``rule="paper"``.
+* Corollary 1 (``omega_L = 0`` or ``omega_L^x = p_bar^x = 0``) is neither necessary
+  (it misses slots along the rotation axis) nor sufficient (it admits slots that hover or
+  fly backwards). The exact condition for ``R_bar = I`` is ``tau_y = tau_z = 0`` with
+  ``tau_x > 0``; for a nonholonomic parent ``tau_{y,z} = (omega_L x p_bar)_{y,z}``, but a
+  virtual parent slips sideways and only the whole ``tau`` decides.
+  :func:`identity_feasible` checks the exact one by default and the paper's with ``rule="paper"``.
 * Theorem 2, part 1 (``|omega_F| = |omega_L|``) holds only for an RTI slot. For a
   P-RTI slot (time-varying parent twist) the follower also turns with
   ``R_bar^T dR_bar/dt``, so ``|omega_F|`` can exceed ``alpha_L``;
