@@ -55,7 +55,7 @@ import yaml
 from fwformation import __version__
 from fwformation.analysis.sweep_plots import plot_sweep
 from fwformation.io.report import write_text_atomic
-from fwformation.config.scenario import ScenarioError, load_scenario, parse_scenario
+from fwformation.config.scenario import MAX_SEED, ScenarioError, load_scenario, parse_scenario
 from fwformation.errors import SweepError
 
 __all__ = [
@@ -81,6 +81,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: the most runs one sweep plans (its plan and results are held in memory: about 5 kB a run)
+MAX_SWEEP_RUNS = 100_000
+
 #: bump when the per-run result changes meaning: older results are then not reused
 RESULT_FORMAT = 1
 STATUSES = ("ok", "fault", "infeasible", "error")
@@ -99,7 +102,7 @@ def parse_key(key: str) -> tuple:
     while i < n:
         if key[i] == "[":
             j = key.find("]", i)
-            if j < 0 or not key[i + 1:j].isdigit():
+            if j < 0 or not (key[i + 1:j].isascii() and key[i + 1:j].isdigit()):  # not '²' or a full-width digit
                 raise SweepError(f"--set {key}: bad list index at {key[i:]!r} (expected [N] with N >= 0)")
             toks.append(int(key[i + 1:j]))
             i = j + 1
@@ -326,11 +329,17 @@ def make_plan(scenario_path, set_args, seeds, *, duration=None, backend="kinemat
             raise SweepError("--set seed: the seeds are set with --seeds N and --first-seed K")
         if duration is not None and s.path[0] == "duration":
             raise SweepError("--set duration: conflicts with --duration (use one of them)")
+    n_runs = math.prod(len(s.values) for s in specs) * len(seeds)  # before anything is built (seeds: a range)
+    if n_runs > MAX_SWEEP_RUNS:
+        raise SweepError(f"the sweep would plan {n_runs:,} runs, over the {MAX_SWEEP_RUNS:,} one sweep holds: split it "
+                         "into sweeps of fewer seeds (--first-seed K --seeds N) or fewer --set values")
     seeds = tuple(int(x) for x in seeds)
     if not seeds:
         raise SweepError("--seeds: at least one seed is needed")
     if any(x < 0 for x in seeds):
         raise SweepError("--first-seed: seeds must be >= 0")
+    if max(seeds) > MAX_SEED:
+        raise SweepError(f"--first-seed, --seeds: the seeds must be at most 2**63 - 1, the last would be {max(seeds)}")
     plan = SweepPlan(file, base.name, tuple(specs), seeds, base.duration_s, backend, allow_infeasible, acmi)
     for combo in itertools.product(*(range(len(s.values)) for s in specs)):
         data = copy.deepcopy(base.raw)

@@ -130,6 +130,12 @@ def add_parser(sub) -> None:
     v.add_argument("--signing-key", metavar="FILE", help="accept only MAVLink 2 messages signed with this 32-byte key; sign ours")
 
 
+def max_mode(autopilot: str) -> int:
+    """The largest custom mode number: PX4's main mode is a byte (the HEARTBEAT's ``custom_mode`` holds it
+    in bits 16-23), ArduPilot's mode number is the whole 32-bit ``custom_mode``."""
+    return 255 if autopilot == "px4" else 2**32 - 1
+
+
 class _Stop(Exception):
     pass
 
@@ -289,8 +295,11 @@ class MavlinkVehicle:
             if msg.command in (178, 43000):
                 result = self.emu.command(msg.command, params, now_t)
             elif msg.command == 176:
-                mode = int(msg.param2)
-                self.emu.set_mode(mode)
+                mode = msg.param2  # a float from the link: a hostile or broken peer sends NaN, 1e12, 2.5
+                if math.isfinite(mode) and mode == int(mode) and 0 <= mode <= max_mode(self.autopilot):
+                    self.emu.set_mode(int(mode))
+                else:
+                    result = 2  # MAV_RESULT_DENIED: not a mode this autopilot has
             elif msg.command == 400:
                 pass  # always armed: it is flying
             else:
@@ -480,6 +489,8 @@ def cmd_vehicle(args) -> int:
         return fail(f"--url: {exc}")
     if not 1 <= args.sysid <= 255:
         return fail(f"--sysid: {args.sysid} is outside 1..255")
+    if args.mode is not None and not 0 <= args.mode <= max_mode(args.autopilot):
+        return fail(f"--mode: {args.mode} is outside 0..{max_mode(args.autopilot)} ({args.autopilot}'s custom modes)")
     if not (args.fdm_hz >= 20 and math.isfinite(args.fdm_hz)):
         return fail(f"--fdm-hz: must be at least 20, got {args.fdm_hz:g}")
     if not args.fdm_hz <= 10000:

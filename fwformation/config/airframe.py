@@ -51,6 +51,14 @@ _SURFACE = {
     "sign": Key("str", None, doc="a note of the sign convention"),
 }
 
+#: the JSBSim properties the backend writes (and its trim reads), per surface and the throttle
+STANDARD_PROPERTIES = {
+    "elevator": {"command_property": "fcs/elevator-cmd-norm", "trim_property": "fcs/pitch-trim-cmd-norm"},
+    "aileron": {"command_property": "fcs/aileron-cmd-norm", "trim_property": "fcs/roll-trim-cmd-norm"},
+    "rudder": {"command_property": "fcs/rudder-cmd-norm", "trim_property": "fcs/yaw-trim-cmd-norm"},
+    "throttle": {"command_property": "fcs/throttle-cmd-norm"},
+}
+
 #: section -> key -> Key. ``surfaces`` holds the three surfaces, each with :data:`_SURFACE`'s keys.
 SCHEMA: dict = {
     "": {
@@ -264,6 +272,16 @@ def validate_airframe(data, file: str, root_node=None) -> dict:
     for name in _SURFACES:
         if name not in top["surfaces"]:
             c.fail(f"surfaces.{name}", "missing (required)", snode)
+    # the backend writes JSBSim's own FCS inputs, which FGFCS binds for every aircraft: a file that names another
+    # property would look as if it were written there, and it is not (found by fuzzing: a throttle on ../../x)
+    fixed = [(f"surfaces.{n}.{k}", top["surfaces"][n].get(k), _child(_child(snode, n), k), v)
+             for n in _SURFACES for k, v in STANDARD_PROPERTIES[n].items()]
+    fixed.append(("throttle.command_property", top["throttle"].get("command_property"), _child(_child(root_node, "throttle"),
+                  "command_property"), STANDARD_PROPERTIES["throttle"]["command_property"]))
+    for path, got, nd, want in fixed:
+        if got is not None and got.strip() != want:
+            c.fail(path, f"must be {want}: the 6-DOF backend writes JSBSim's standard FCS input, which every JSBSim "
+                   f"aircraft has; got {got!r:.60}", nd)
     trims = data.get("trims")
     if trims is not None:
         tnode = _child(root_node, "trims")
@@ -279,13 +297,20 @@ def validate_airframe(data, file: str, root_node=None) -> dict:
 
 
 def parse_airframe_text(text: str, file: str) -> dict:
-    """Parse (safely) and validate an airframe's YAML text; see :func:`validate_airframe`."""
+    """Parse and validate an airframe's YAML text (the scenarios' bounded loader: aliases, depth, integer
+    digits and duplicate keys checked before anything is built); see :func:`validate_airframe`."""
+    from fwformation.config.yamlread import BoundedLoader, YamlLimitError, check_graph
+
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when present: the same safe subset
     try:
         node = yaml.compose(text, Loader=loader)  # noqa: S506 - a safe loader
-        data = yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
+        if node is not None:
+            check_graph(node)
+        data = yaml.load(text, Loader=BoundedLoader)  # noqa: S506 - the safe loader, bounded
+    except YamlLimitError as exc:
+        raise AirframeError(f"{file}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise AirframeError(f"{file}: not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise AirframeError(f"{file}: not valid YAML: {' '.join(str(exc).split())}") from None
     if data is None:
         raise AirframeError(f"{file}: empty airframe file")
     return validate_airframe(data, file, node)

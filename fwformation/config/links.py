@@ -99,6 +99,8 @@ MESSAGE_PAYLOAD_BYTES = 4 + 1 + 12 + 16 + 12 + 4
 #: the second word of the links' seed sequence (the first is the scenario seed)
 LINK_STREAM = 1101
 FALLBACKS = ("hold", "level")
+#: the longest latency or jitter of a link (s): a message an hour late is no formation link
+MAX_DELAY_S = 3600.0
 _EDGE_KEYS = ("rate_hz", "latency_s", "jitter_s", "loss", "burst_loss", "outages")
 LINK_KEYS = _EDGE_KEYS + ("timeout_s", "fallback", "edges")
 
@@ -177,9 +179,9 @@ def _params(v, node, path, base: LinkParams, dt: float, line=None) -> LinkParams
             v.fail(f"{path}.rate_hz", f"must be at most one message per control step (1/dt = {1.0 / dt:g} Hz), got {r:g}",
                    v.line_of(node, "rate_hz"))
         out = replace(out, rate_hz=r)
-    for key in ("latency_s", "jitter_s"):
+    for key in ("latency_s", "jitter_s"):  # the delivery ring holds that much of every agent's state
         if key in node:
-            out = replace(out, **{key: v.number(node, key, f"{path}.{key}", nonneg=True)})
+            out = replace(out, **{key: v.number(node, key, f"{path}.{key}", nonneg=True, hi=MAX_DELAY_S)})
     if "loss" in node:
         out = replace(out, loss=v.number(node, "loss", f"{path}.loss", lo=0.0, hi=1.0))
     if "burst_loss" in node:

@@ -477,6 +477,10 @@ TOP_KEYS = ("name", "description", "duration", "dt", "seed", "reference", "contr
 TURBULENCE = ("none", "light", "moderate", "severe")
 
 
+#: the fastest FDM a scenario may ask for, as ``fwformation vehicle --fdm-hz`` (faster ones would step for ever)
+MAX_FDM_HZ = 10000.0
+
+
 def default_fdm_hz(dt_s: float) -> float:
     """The JSBSim rate when a scenario gives none: 120 Hz where ``120 dt`` is whole, else the
     lowest whole multiple of the control rate ``1/dt`` that is at least 100 Hz (``dt: 0.01`` ->
@@ -492,7 +496,7 @@ def _backend_spec(v: _V, node, line, dt_s: float) -> "BackendSpec":
     v.mapping(node, "backend", ("fdm_hz", "aircraft", "inner_loop", "leader", "parent_twist", "leader_air",
                                 "leader_air_recovery_s", "leader_air_filter_s", "leader_air_tilt",
                                 "leader_air_recovery"), (), line)
-    fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, default=default_fdm_hz(dt_s))
+    fdm_hz = v.number(node, "fdm_hz", "backend.fdm_hz", positive=True, hi=MAX_FDM_HZ, default=default_fdm_hz(dt_s))
     aircraft = _airframe_name(v, node, "backend.aircraft") if "aircraft" in node else d.aircraft
     inner = v.choice(node, "inner_loop", "backend.inner_loop", ("path", "energy", "rate"), d.inner_loop)
     leader = v.choice(node, "leader", "backend.leader", ("aircraft", "virtual"), d.leader)

@@ -85,6 +85,8 @@ __all__ = [
 #: the second word of the sensors' seed sequence (the first is the scenario seed)
 SENSOR_STREAM = 1102
 DEFAULT_ACCEL_NOISE = 0.02  # m/s^2/sqrt(Hz): a small UAV's MEMS accelerometer with vibration
+#: the slowest sampler a scenario may ask for (one sample in 11.6 days): slower ones underflow the step arithmetic
+MIN_RATE_HZ = 1e-6
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,7 @@ def parse_sensors(v, node, dt: float, line=None) -> SensorsSpec:
         g = v.mapping(node["gnss"], "sensors.gnss", ("rate_hz", "sigma_pos_m", "sigma_vel_mps", "latency_s"), (),
                       v.line_of(node, "gnss"))
         d = GnssSpec()
-        rate = v.number(g, "rate_hz", "sensors.gnss.rate_hz", positive=True, default=d.rate_hz)
+        rate = v.number(g, "rate_hz", "sensors.gnss.rate_hz", positive=True, lo=MIN_RATE_HZ, default=d.rate_hz)
         if rate > hz * (1 + 1e-9):
             v.fail("sensors.gnss.rate_hz", f"must be at most one fix per control step (1/dt = {hz:g} Hz), got {rate:g}",
                    v.line_of(g, "rate_hz"))
@@ -154,7 +156,7 @@ def parse_sensors(v, node, dt: float, line=None) -> SensorsSpec:
         a = v.mapping(node["attitude"], "sensors.attitude", ("sigma_deg", "rate_hz"), ("sigma_deg",),
                       v.line_of(node, "attitude"))
         sig = v.number(a, "sigma_deg", "sensors.attitude.sigma_deg", nonneg=True, hi=30.0)
-        rate = v.number(a, "rate_hz", "sensors.attitude.rate_hz", positive=True, default=min(10.0, hz))
+        rate = v.number(a, "rate_hz", "sensors.attitude.rate_hz", positive=True, lo=MIN_RATE_HZ, default=min(10.0, hz))
         if rate > hz * (1 + 1e-9):
             v.fail("sensors.attitude.rate_hz", f"must be at most the control rate (1/dt = {hz:g} Hz), got {rate:g}",
                    v.line_of(a, "rate_hz"))

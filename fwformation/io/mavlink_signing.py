@@ -27,6 +27,7 @@ What each vehicle does with it (see ``docs/sitl.md``):
 from __future__ import annotations
 
 import os
+import stat
 import string
 import time
 
@@ -58,9 +59,14 @@ def load_key(path) -> bytes:
         unreadable, wrong length, not hexadecimal, all zero).
     """
     p = os.fspath(path)
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read(4096)
+    try:  # without blocking: a FIFO or a device is refused, not waited on
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise MavlinkError(f"{p}: the signing key must be a regular file")
+            data = os.read(fd, 4096)
+        finally:
+            os.close(fd)
     except FileNotFoundError:
         raise MavlinkError(f"{p}: signing key file not found") from None
     except OSError as exc:

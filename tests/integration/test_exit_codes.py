@@ -139,6 +139,9 @@ def test_a_broken_aircraft_model_is_invalid_input(capsys, tmp_path, fake_aircraf
     (["--fdm-hz", "1e9"], "--fdm-hz: must be at most 10000"),
     (["--duration", "inf"], "--duration: must be a positive number of seconds"),
     (["--sysid", "1.5"], "argument --sysid: invalid int value"),
+    (["--mode", "99999999999"], "--mode: 99999999999 is outside 0..255"),  # the heartbeat's struct.error (exit 4)
+    (["--mode", "-5"], "--mode: -5 is outside 0..255"),
+    (["--autopilot", "ardupilot", "--mode", str(2**32)], f"--mode: {2**32} is outside 0..{2**32 - 1}"),
 ])
 def test_vehicle_bad_flags_are_exit_2(capsys, argv, words):
     code, _, err = run_cli(capsys, "vehicle", "--url", "udpout:127.0.0.1:9", *argv)

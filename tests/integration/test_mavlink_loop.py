@@ -257,5 +257,13 @@ def test_ardupilot_vehicle_reads_the_mask_speed_commands_and_modes_as_arduplane(
         v.fly(1.5, lambda k: v.c.mav.set_attitude_target_send(k * 20, 9, 1, 0x84, q_of(25, 0, 0), 0, 0, 0, 0.45))
         assert v.got["hb"][-1][1].custom_mode == 12
         assert all(m.nav_roll == 0 for m in v.after("nav", t4 + 0.3))
+        # a DO_SET_MODE that names no mode (NaN, 2^40, 2.5) is denied and the vehicle flies on in its mode
+        t5 = time.monotonic()
+        for bad in (float("nan"), 2.0**40, 2.5):
+            v.c.mav.command_long_send(9, 1, 176, 0, 1, bad, 0, 0, 0, 0, 0)
+        v.fly(1.0, None)
+        assert [a.result for a in v.after("ack", t5) if a.command == 176] == [2, 2, 2]
+        beats = [x[1] for x in v.got["hb"] if isinstance(x, tuple) and x[0] >= t5]  # (the first is the bare start one)
+        assert beats and all(m.custom_mode == 12 for m in beats)
     finally:
         v.close()

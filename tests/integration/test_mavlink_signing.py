@@ -52,6 +52,12 @@ def test_key_files_raw_hex_and_bad_ones(tmp_path):
         assert str(exc.value).startswith(f"{p}: ")
     with pytest.raises(MavlinkError, match="not found"):
         load_key(tmp_path / "none")
+    import os
+
+    os.mkfifo(tmp_path / "fifo")  # a named pipe would block the open for ever: refused at once
+    for p, why in ((tmp_path / "fifo", "must be a regular file"), (tmp_path, "must be a regular file")):
+        with pytest.raises(MavlinkError, match=why):
+            load_key(p)
     assert abs(signing_timestamp(1420070400 + 12.5) - 1_250_000) <= 1  # 10 us units since 2015-01-01 UTC
 
 

@@ -114,6 +114,13 @@ def test_bad_set_arguments_exit_2_with_one_line(capsys, tmp_path):
         (["--set", "seed=1,2"], "error: --set seed: the seeds are set with --seeds"),
         (["--seeds", "0"], "error: --seeds: must be >= 1"),
         (["--backend", "warp"], "error: --backend: unknown backend 'warp'"),
+        # found by fuzzing: a superscript two passed str.isdigit (exit 4), seeds past 2**63 - 1 were run as errors,
+        # a plan of any size was built (200,000 seeds: 900 MB), an over-long directory name was an internal error
+        (["--set", "agents[\u00b2].offset=1"], "error: --set agents[\u00b2].offset: bad list index"),
+        (["--set", "agents[\uff11].offset=1"], "error: --set agents[\uff11].offset: bad list index"),
+        (["--first-seed", str(2**63 - 1), "--seeds", "2"], "error: --first-seed, --seeds: the seeds must be at most 2**63 - 1"),
+        (["--seeds", "100001"], "error: the sweep would plan 100,001 runs, over the 100,000 one sweep holds"),
+        (["--set", "controller.kp=0.5,1", "--seeds", "50001"], "error: the sweep would plan 100,002 runs"),
         (["--backend", "jsbsim", "--set", "backend.fdm_hz=100", "--set", "backend.aircraft=nosuch"], f"error: {path}: backend.aircraft:"),  # the backend's own checks
     ]
     for extra, start in cases:
@@ -121,6 +128,9 @@ def test_bad_set_arguments_exit_2_with_one_line(capsys, tmp_path):
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and lines[0].startswith(start), (extra, err)
     assert not (tmp_path / "o").exists()  # nothing ran, nothing was written
+    long = tmp_path / ("o" * 300)
+    code, out, err = run_cli(capsys, "sweep", path, "--out", long, "--dry-run")
+    assert code == 2 and err.strip() == f"error: {long}: File name too long", err
 
 
 def test_dry_run_and_flow_lists_in_values(capsys, tmp_path):

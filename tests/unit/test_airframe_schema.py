@@ -72,6 +72,11 @@ def test_defaults_come_from_the_schema():
     (("surfaces:", "energy: {climb_reserve: lots}\nsurfaces:"), "energy.climb_reserve", "must be a number"),
     (("surfaces:", "energy: {slip_max: 0.8}\nsurfaces:"), "energy.slip_max", "in [0, "),
     (("surfaces:", "energy: {slip_span: 0}\nsurfaces:"), "energy.slip_span", "in [0.001, "),
+    # the backend writes JSBSim's standard FCS inputs: another name would be written nowhere, silently
+    (("throttle: {command_property: fcs/throttle-cmd-norm}", "throttle: {command_property: ../../../x}"),
+     "throttle.command_property", "must be fcs/throttle-cmd-norm"),
+    (("  rudder: {command_property: fcs/rudder-cmd-norm}", "  rudder: {command_property: fcs/rudder-cmd}"),
+     "surfaces.rudder.command_property", "must be fcs/rudder-cmd-norm"),
 ])
 def test_bad_input_is_one_line_with_the_key_path_and_line(edit, path, says):
     text = MINIMAL.replace(*edit)
@@ -91,6 +96,20 @@ def test_not_yaml_and_empty_files_are_one_line():
         assert "\n" not in str(info.value)
 
 
+def test_an_airframe_file_is_read_within_the_scenarios_bounds():
+    """Found by fuzzing: airframe files went through plain PyYAML, so a 400-digit integer was an internal error
+    (OverflowError, exit 4) and a key given twice silently took its second value."""
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+    for text, says in ((MINIMAL.replace("max_bank_rad: 0.5", "max_bank_rad: " + "9" * 400), "an integer of 400 digits"),
+                       (MINIMAL.replace("max_bank_rad: 0.5", "max_bank_rad: 0.5\n  max_bank_rad: 0.7"),
+                        "duplicate key 'max_bank_rad'"),
+                       (bomb + MINIMAL, "more than")):
+        with pytest.raises(AirframeError, match=says) as info:
+            parse_airframe_text(text, "x.yaml")
+        assert "\n" not in str(info.value) and str(info.value).startswith("x.yaml: "), info.value
+
+
 def test_a_bad_airframe_file_through_the_cli_exits_2(tmp_path, capsys, monkeypatch):
     from fwformation.backends.jsbsim import airframe as af_mod
 
@@ -105,6 +124,13 @@ def test_a_bad_airframe_file_through_the_cli_exits_2(tmp_path, capsys, monkeypat
     assert code == 2, err
     line = [ln for ln in err.splitlines() if ln.startswith("error:")]
     assert len(line) == 1 and "limits.max_bank_rad" in line[0] and "(line " in line[0], err
+    import os
+
+    fifo = tmp_path / "pipe.yaml"
+    os.mkfifo(fifo)  # an airframe file given by path: a plain open would block for ever
+    scn = write(tmp_path, SMALL + f"backend: {{aircraft: {fifo}}}\n")
+    code, _, err = run_cli(capsys, "check", scn, "--backend", "jsbsim")
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: "), err
 
 
 def test_every_energy_gain_can_be_set_in_an_airframe_file_and_reaches_the_loop():

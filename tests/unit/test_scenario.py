@@ -52,6 +52,17 @@ BAD = [
     ("wind of 2", "dt: 0.02", "dt: 0.02\nenvironment: {wind_ned: [0, 5]}", "environment.wind_ned", ["list of 3 numbers"]),
     ("agent aircraft", "{id: L, parents: []}", "{id: L, parents: [], aircraft: 7}", "agents[0].aircraft", ["airframe name"]),
     ("segments without until", "omega: [-0.01, 0.0, 0.1]", "segments: [{omega: [0, 0, 0]}, {omega: [0, 0, 0.1]}]", "reference.segments[0].until", ["only the last segment"]),
+    # found by fuzzing: each ran on, and a denormal rate crashed it (exit 4), a huge FDM rate stepped for ever and a
+    # latency of years was refused only as the memory of "the recording"
+    ("backend fdm rate too high", "dt: 0.02", "dt: 0.02\nbackend: {fdm_hz: 1.0e+9}", "backend.fdm_hz", ["must be <= 10000"]),
+    ("a denormal attitude rate", "dt: 0.02", "dt: 0.02\nsensors: {attitude: {sigma_deg: 0.5, rate_hz: 5.0e-324}}",
+     "sensors.attitude.rate_hz", ["must be >= 1e-06"]),
+    ("a denormal GNSS rate", "dt: 0.02", "dt: 0.02\nsensors: {gnss: {rate_hz: 5.0e-324}}", "sensors.gnss.rate_hz",
+     ["must be >= 1e-06"]),
+    ("a latency of years", "dt: 0.02", "dt: 0.02\nlinks: {latency_s: 1.0e+8, timeout_s: 2.0e+8}", "links.latency_s",
+     ["must be <= 3600"]),
+    ("an edge's jitter of years", "dt: 0.02", "dt: 0.02\nlinks: {timeout_s: 2.0e+8, edges: [{from: L, to: F1, jitter_s: 1.0e+8}]}",
+     "links.edges[0].jitter_s", ["must be <= 3600"]),
 ]
 
 

@@ -31,10 +31,11 @@ from pathlib import Path
 
 import yaml
 
+from fwformation.config.airframe import STANDARD_PROPERTIES, parse_airframe_text
 from fwformation.config.scenario import bundled_dir
+from fwformation.config.yamlread import read_text
 from fwformation.constants import FT_M, LBF_N
-from fwformation.config.airframe import parse_airframe_text
-from fwformation.errors import AirframeError
+from fwformation.errors import AirframeError, InputFileError
 
 __all__ = ["FT", "Airframe", "AirframeError", "find_airframe", "available_airframes", "load_fdm", "prespin_propeller", "trim_level",
            "stock_models", "bare_stock_airframe"]
@@ -104,6 +105,7 @@ def available_airframes() -> list:
 
 
 _YAML_CACHE: dict = {}
+MAX_AIRFRAME_BYTES = 1_000_000  # an airframe's data is a few kB (its trim tables included)
 
 
 def _read_yaml(path: Path):
@@ -113,9 +115,9 @@ def _read_yaml(path: Path):
         st = path.stat()
         key = (str(path), st.st_size, st.st_mtime_ns)
         if key not in _YAML_CACHE:
-            _YAML_CACHE[key] = parse_airframe_text(path.read_text(encoding="utf-8"), str(path))
+            _YAML_CACHE[key] = parse_airframe_text(read_text(path, MAX_AIRFRAME_BYTES, "airframe file"), str(path))
         return _YAML_CACHE[key]
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, InputFileError) as exc:  # not a regular file (a FIFO would block), too large, not UTF-8
         raise AirframeError(f"{path}: cannot read the airframe data: {exc}") from None
 
 
@@ -128,10 +130,8 @@ def stock_models() -> list:
 #: the data a stock model is flown with before it is tuned (``fwformation tune``): JSBSim's usual FCS names
 BARE_STOCK_DATA = {
     "stock": True, "engine_start": True, "engine_start_after_ic": False, "prespin_propeller": False,
-    "surfaces": {"elevator": {"command_property": "fcs/elevator-cmd-norm", "trim_property": "fcs/pitch-trim-cmd-norm"},
-                 "aileron": {"command_property": "fcs/aileron-cmd-norm", "trim_property": "fcs/roll-trim-cmd-norm"},
-                 "rudder": {"command_property": "fcs/rudder-cmd-norm", "trim_property": "fcs/yaw-trim-cmd-norm"}},
-    "throttle": {"command_property": "fcs/throttle-cmd-norm", "range": [0.0, 1.0]},
+    "surfaces": {n: dict(STANDARD_PROPERTIES[n]) for n in ("elevator", "aileron", "rudder")},
+    "throttle": {**STANDARD_PROPERTIES["throttle"], "range": [0.0, 1.0]},
     "limits": {}, "autopilot": {},
 }
 
