@@ -22,6 +22,7 @@ commands, so ``fwformation --help`` starts fast.
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import os
 import sys
@@ -523,6 +524,9 @@ def _main(argv=None) -> int:
             pass
         return EXIT_SIGPIPE
     except Exception as exc:  # an internal failure: one line, the traceback on request
+        if isinstance(exc, OSError) and exc.errno == errno.ENAMETOOLONG:  # a path given on the command line
+            print(f"error: {printable(exc.filename or '')}: {exc.strerror}", file=sys.stderr)
+            return EXIT_INPUT
         if os.environ.get("FWFORMATION_DEBUG"):
             raise
         print(f"error: internal failure: {type(exc).__name__}: {printable(exc)} (set FWFORMATION_DEBUG=1 for the traceback)",

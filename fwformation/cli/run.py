@@ -286,9 +286,10 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
     from fwformation.backends import BACKENDS
     from fwformation.config.userdata import path_component
     from fwformation.formation.ideal import check_scenario
-    from fwformation.io.budget import DEFAULT_MAX_MEMORY, DEFAULT_MAX_OUTPUT, check_budget, estimate_run, parse_size
+    from fwformation.io.budget import (DEFAULT_MAX_MEMORY, DEFAULT_MAX_OUTPUT, check_budget, estimate_run, parse_size,
+                                       warn_free_space)
     from fwformation.io.report import Reservation
-    from fwformation.io.rundir import RUN_OUTPUTS, check_output_file, open_run_dir
+    from fwformation.io.rundir import LOCK_NAME, RUN_OUTPUTS, check_output_file, open_run_dir
     from fwformation.sim import stops
 
     if args.backend not in BACKENDS + ("both",):
@@ -305,10 +306,10 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
     if problem and not args.allow_infeasible:
         raise InputError(f"{scn.source}: {problem} (see `fwformation check`; --allow-infeasible runs it anyway)")
     out = Path(args.out).expanduser() if args.out else Path("out") / path_component(scn.name)
-    acmi = check_output_file(args.acmi, "--acmi", [out / n for n in RUN_OUTPUTS]) if args.acmi else None
+    acmi = (check_output_file(args.acmi, "--acmi", [out / n for n in (*RUN_OUTPUTS, LOCK_NAME)], [scn.source])
+            if args.acmi else None)
     est = estimate_run(scn, _extra_columns(names), args.acmi_rate if args.acmi else None, not args.no_plots)
-    where = next((p for p in (out, *out.parents) if p.is_dir()), Path("."))
-    check_budget(est, max_output, max_memory, where)
+    check_budget(est, max_output, max_memory)
     mav = mavlink_session(args, scn, names)
     try:
         rundir = open_run_dir(out)
@@ -316,6 +317,7 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
         if mav is not None:
             mav.close()
         raise
+    warn_free_space(est, rundir.path)
     try:
         rundir.clear_earlier()
         reservation = Reservation(rundir.path / "summary.json", 4096 + 1536 * scn.dag.n * len(names))
@@ -330,6 +332,12 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
             job.fly()
         except KeyboardInterrupt as exc:
             job.stop(exc)
+        except MemoryError:  # the machine had less than the estimate (or the limit was raised): a fault, rows kept
+            started = job.current is not None  # then the run's recording ended as this fault and says so
+            job.stop(None, "fault", "out of memory")
+            job.code = EXIT_FAULT
+            if not started:
+                _say("fault: out of memory", err=True)
         except BaseException as exc:  # an input error of a later backend, or a bug: the rows so far are kept
             job.stop(exc, "fault", f"stopped by an error: {type(exc).__name__}: {exc}")
             raise

@@ -67,6 +67,7 @@ class RunEstimate:
     disk: float = 0.0
     memory: float = 0.0
     parts: list = field(default_factory=list)  # (what, bytes) of the files
+    knowledge: float = 0.0  # bytes of the memory that the links and estimators keep (their schedule and rings)
 
     def describe(self) -> str:
         """The estimate in words, one ``WHAT SIZE`` per output, joined by ``; ``."""
@@ -157,7 +158,8 @@ def estimate_run(scn, extra_columns: dict, acmi_rate_hz: float | None = None, pl
     est = RunEstimate()
     know = knowledge_columns(scn)
     if know:  # the links' and estimators' columns, on every backend's CSV, and their arrays
-        est.memory += knowledge_bytes(scn, chunk_rows // max(n, 1))
+        est.knowledge = knowledge_bytes(scn, chunk_rows // max(n, 1))
+        est.memory += est.knowledge
     for name, extra in extra_columns.items():
         extra += know
         per_row = t_len + 1 + id_len + 1 + (_BASE_COLUMNS + extra) * _BYTES_PER_NUMBER
@@ -178,23 +180,29 @@ def estimate_run(scn, extra_columns: dict, acmi_rate_hz: float | None = None, pl
     return est
 
 
-def check_budget(est: RunEstimate, max_output: int, max_memory: int, where=None) -> None:
-    """Refuse (InputError, with the numbers) an estimate beyond a limit; warn when ``where`` has less free space."""
+def check_budget(est: RunEstimate, max_output: int, max_memory: int) -> None:
+    """Refuse (InputError, with the numbers) an estimate beyond a limit."""
     over = []
     if est.disk > max_output:
         over.append(f"about {format_size(est.disk)} of files ({est.describe()}), over --max-output {format_size(max_output)}")
     if est.memory > max_memory:
-        over.append(f"about {format_size(est.memory)} of memory for the recording, over --max-memory {format_size(max_memory)}")
+        why = ("the links' and sensors' schedules and delay rings: see links.latency_s, jitter_s, rate_hz and "
+               "sensors.gnss.rate_hz" if est.knowledge > 0.5 * est.memory else "the recording")
+        over.append(f"about {format_size(est.memory)} of memory for {why}, over --max-memory {format_size(max_memory)}")
     if over:
         raise InputError("the run would write " + " and keep ".join(over) + "; shorten it (--duration) or raise the limit")
-    if where is not None:
-        try:
-            free = shutil.disk_usage(where).free
-        except OSError:
-            return
-        if est.disk > free:
-            import logging
 
-            logging.getLogger(__name__).warning(
-                "%s: the outputs need about %s, the file system has %s free: the run ends where the disk fills (exit 3)",
-                where, format_size(est.disk), format_size(free))
+
+def warn_free_space(est: RunEstimate, where) -> None:
+    """A warning when the file system of ``where`` has less free space than the estimate's files (called once the
+    output directory is the run's: an input error found before that is the only line printed)."""
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        return
+    if est.disk > free:
+        import logging
+
+        logging.getLogger(__name__).warning(
+            "%s: the outputs need about %s, the file system has %s free: the run ends where the disk fills (exit 3)",
+            where, format_size(est.disk), format_size(free))

@@ -167,11 +167,19 @@ def _kind(p: Path) -> str:
     return "a file"
 
 
-def check_output_file(path, flag: str, taken=()) -> Path:
+def check_output_file(path, flag: str, taken=(), inputs=()) -> Path:
     """Vet a file a run will write (``--acmi``): returns the path; :class:`InputError` with the reason.
 
-    ``taken``: paths the run writes anyway (its directory's outputs), which this one must not be.
+    ``taken``: paths the run writes anyway (its directory's outputs and lock), which this one must not be;
+    ``inputs``: files the run reads (its scenario), which it must not overwrite.
     """
+    try:
+        return _check_output_file(path, flag, taken, inputs)
+    except OSError as exc:  # a name too long, a loop of links: the path cannot be a file
+        raise InputError(f"{flag} {path}: {exc.strerror or exc}") from None
+
+
+def _check_output_file(path, flag, taken, inputs) -> Path:
     p = Path(path).expanduser()
     if str(path).endswith(os.sep) or (p.exists() and p.is_dir()):
         raise InputError(f"{flag} {path}: is a directory; give a file name")
@@ -186,4 +194,7 @@ def check_output_file(path, flag: str, taken=()) -> Path:
     for t in taken:
         if os.path.realpath(t) == real:
             raise InputError(f"{flag} {path}: is one of the run's own outputs ({Path(t).name})")
+    for t in inputs:
+        if os.path.realpath(t) == real:
+            raise InputError(f"{flag} {path}: is the run's own input ({Path(t).name}); give another file name")
     return p

@@ -209,6 +209,9 @@ def simulate(scenario, backend, progress: Callable[[int], None] | None = None, e
                 run.generic_loop(state, on_step)
         except (SimulationFault, OutputError, KeyboardInterrupt) as exc:
             run.ended_by(exc)
+        except BaseException as exc:  # the machine (MemoryError) or a bug: the recording ends as a fault, then it goes on
+            run.ended_by_error(exc)
+            raise
         finally:
             backend.close()
     finally:
@@ -353,6 +356,15 @@ class _Run:
             self.status, self.message = "interrupted", getattr(exc, "message", "interrupted by the user (Ctrl-C)")
             self.when = max(self.rows - 1, 0) * dt
             log.warning("run %s at t = %.3f s", self.message, self.when)
+
+    def ended_by_error(self, exc) -> None:
+        """The end of a run that an exception other than a fault ended: a fault at the last recorded step, so that
+        the recording does not say ``ok`` (the exception itself is the caller's)."""
+        self.status = "fault"
+        self.message = ("out of memory" if isinstance(exc, MemoryError)
+                        else f"stopped by an error: {type(exc).__name__}: {exc}")
+        self.when = self.rows * self.scn.dt_s if self.rows else 0.0
+        log.error("run ended at t = %.3f s: %s", self.when, self.message)
 
     def finish(self) -> None:
         """Close the recording: an empty one (a CSV with its header) if the backend did not start, then its end."""

@@ -139,10 +139,14 @@ def test_output_paths_are_checked_before_the_run(capsys, tmp_path):
     (tmp_path / "fifo").parent.mkdir(exist_ok=True)
     os.mkfifo(tmp_path / "fifo")
     for acmi, words in ((tmp_path / "nodir" / "x.acmi", "does not exist"), (tmp_path, "is a directory"),
-                        (tmp_path / "fifo", "is a FIFO"), (out / "summary.json", "is one of the run's own outputs")):
+                        (tmp_path / "fifo", "is a FIFO"), (out / "summary.json", "is one of the run's own outputs"),
+                        (out / ".fwformation.lock", "is one of the run's own outputs (.fwformation.lock)"),
+                        (path, "is the run's own input"), (tmp_path / ("a" * 300 + ".acmi"), "File name too long")):
+        scenario = path.read_bytes()
         code, _, err = run_cli(capsys, "run", path, "--out", out, "--acmi", acmi)
         assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
         assert (out / "summary.json").read_bytes() == before  # the earlier run is untouched
+        assert path.read_bytes() == scenario
     blocker = tmp_path / "file"
     blocker.write_text("x")
     code, _, err = run_cli(capsys, "run", path, "--out", blocker)
@@ -188,3 +192,40 @@ def test_a_sweep_refuses_a_locked_directory_and_releases_its_own(capsys, tmp_pat
     assert code == 2 and "refused for the test" in err
     held = open_run_dir(out)  # would raise OutputDirBusy if the sweep had kept it
     held.release()
+
+
+def test_over_long_paths_and_unmakeable_directories_are_one_line(capsys, tmp_path):
+    """Found by fuzzing: a path component over NAME_MAX was an internal error (ENAMETOOLONG, exit 4) wherever it
+    was given, and a free-space warning came before the error of an output directory that cannot be made."""
+    path = write(tmp_path, SMALL)
+    long = tmp_path / ("a" * 300)
+    for argv in (["check", f"{long}.yaml"], ["run", path, "--out", long, "--no-plots"]):
+        code, out, err = run_cli(capsys, *argv)
+        assert code == 2 and err.count("\n") == 1 and "File name too long" in err and out == "", (argv, err)
+    code, _, err = run_cli(capsys, "run", path, "--out", "/proc/fwformation-test", "--no-plots")
+    assert code == 2 and err.count("\n") == 1, err  # /proc has 0 bytes free: no warning before the error
+    assert err.startswith("error: /proc/fwformation-test: cannot create the output directory"), err
+
+
+def test_running_out_of_memory_is_a_fault_with_the_rows_kept(capsys, tmp_path, monkeypatch):
+    """A MemoryError during the run (the estimate passed, the machine had less): exit 3, the rows so far and a
+    summary that says so, not an internal error."""
+    from fwformation.backends.kinematic import KinematicBackend
+
+    real = KinematicBackend.step
+    calls = {"n": 0}
+
+    def starving(self, commands):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            raise MemoryError
+        return real(self, commands)
+
+    monkeypatch.setattr(KinematicBackend, "step", starving)
+    out = tmp_path / "o"
+    code, _, err = run_cli(capsys, "run", write(tmp_path, SMALL), "--out", out, "--no-plots")
+    assert code == 3, err
+    assert "out of memory" in err and "internal failure" not in err, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "fault" and s["backends"]["kinematic"]["status"] == "fault"
+    assert 0 < s["backends"]["kinematic"]["rows"] <= 40 * 3

@@ -211,3 +211,18 @@ def test_the_run_size_estimate_counts_the_links_and_estimators(duration, chunk):
     assert held + handed <= est <= 2.5 * (held + handed)
     plain = parse_scenario(_helix(duration=duration), "helix")
     assert knowledge_columns(plain) == 0 and knowledge_bytes(plain, C) == 0.0
+
+
+def test_a_refusal_for_the_links_memory_names_the_links_keys(tmp_path, capsys):
+    """Found by fuzzing: a latency of an hour at a fine step needs a long delivery ring; the refusal said only
+    "memory for the recording" and "shorten it (--duration)", which does not help. It names the links' keys."""
+    from helpers import run_cli
+
+    data = _helix(duration=4.0, links={"latency_s": 3600.0, "timeout_s": 7200.0})
+    data["dt"] = 0.001
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    code, _, err = run_cli(capsys, "run", path, "--out", tmp_path / "o", "--no-plots", "--max-memory", "200M")
+    assert code == 2 and err.count("\n") == 1, err
+    assert "of memory for the links' and sensors' schedules and delay rings: see links.latency_s" in err, err
+    assert not (tmp_path / "o").exists()
