@@ -138,6 +138,19 @@ def cases(tmp: Path, quick: bool):
     yield "--acmi onto the run's summary.json", 2, ["run", ok, "--acmi", str(tmp / "o" / "summary.json"), "--out", out]
     yield "--out that is a file", 2, ["run", ok, "--out", str(tmp / "latin1.yaml")]
     yield "--out locked by another run", 2, "locked"
+    # found by fuzzing (each was exit 4, a hang, a lost input or a run that said ok)
+    yield "a denormal sensor rate (5e-324 Hz)", 2, ["run", sub("dt: 0.02", "dt: 0.02\nsensors: {gnss: {rate_hz: 5.0e-324}}"), "--out", out]
+    yield "a link latency of three years", 2, ["run", sub("dt: 0.02", "dt: 0.02\nlinks: {latency_s: 1.0e+8, timeout_s: 2.0e+8}"), "--out", out]
+    yield "backend.fdm_hz: 1e9 (would step for ever)", 2, ["check", sub("dt: 0.02", "dt: 0.02\nbackend: {fdm_hz: 1.0e+9}")]
+    (tmp / "big_af.yaml").write_text("mass_kg: " + "9" * 400 + "\n")
+    yield "an airframe file with a 400-digit number", 2, ["check", f("af.yaml", SMALL + f"backend: {{aircraft: {tmp / 'big_af.yaml'}}}\n"),
+                                                          "--backend", "jsbsim"]
+    yield "a path component of 300 characters", 2, ["run", ok, "--out", str(tmp / ("a" * 300))]
+    yield "--acmi onto the scenario being run", 2, ["run", ok, "--acmi", ok, "--out", out]
+    yield "sweep --set agents[\u00b2] (a superscript digit)", 2, ["sweep", ok, "--set", "agents[\u00b2].offset=1", "--dry-run", "--out", out]
+    yield "sweep --seeds 200000 (a 900 MB plan)", 2, ["sweep", ok, "--seeds", "200000", "--dry-run", "--out", out]
+    yield "a signing key that is a FIFO (would block)", 2, ["vehicle", "--url", "udpout:127.0.0.1:9", "--signing-key", str(fifo)]
+    yield "vehicle --mode 99999999999", 2, ["vehicle", "--url", "udpout:127.0.0.1:9", "--mode", "99999999999"]
     broken = tmp / "aircraft"
     shutil.copytree(REPO / "aircraft" / "aerosonde", broken / "aerosonde")
     three = f("three.yaml", THREE)

@@ -179,6 +179,25 @@ def test_convex_combination_two_parents_is_symmetric(seed, lam):
     np.testing.assert_allclose(a, b, atol=1e-10)
 
 
+def test_convex_combination_of_three_depends_on_the_parents_order():
+    """Definition 2 is iterated pairwise, so with three parents their order matters (docs/paper.md, item 7): with
+    weights 1/2 then 1/3 (each parent a third) pure translations give the centroid in either order (closed form),
+    rotated parents do not; either order is left- and right-invariant."""
+    rng = np.random.default_rng(3)
+    ps = rng.normal(size=(3, 3)) * 30.0
+    moved = np.stack([lie.se3_from_rp(np.eye(3), p) for p in ps])
+    for order in ([0, 1, 2], [2, 1, 0]):
+        np.testing.assert_allclose(tp.convex_combination(moved[order], [0.5, 1 / 3])[:3, 3], ps.mean(axis=0), atol=1e-9)
+    gs = np.stack([rand_pose(rng) for _ in range(3)])
+    a = tp.convex_combination(gs, [0.5, 1 / 3])
+    b = tp.convex_combination(gs[::-1], [0.5, 1 / 3])
+    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) > 1e-2
+    h = rand_pose(rng, max_angle=3.0, scale=300.0)
+    for g, order in ((a, gs), (b, gs[::-1])):
+        np.testing.assert_allclose(tp.convex_combination(h @ order, [0.5, 1 / 3]), h @ g, atol=1e-9)
+        np.testing.assert_allclose(tp.convex_combination(order @ h, [0.5, 1 / 3]), g @ h, atol=1e-9)
+
+
 def test_convex_combination_batched_and_errors():
     rng = np.random.default_rng(9)
     gs = np.stack([np.stack([rand_pose(rng) for _ in range(3)]) for _ in range(4)])  # (4, 3, 4, 4)
