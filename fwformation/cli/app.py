@@ -525,7 +525,8 @@ def _main(argv=None) -> int:
         return EXIT_SIGPIPE
     except Exception as exc:  # an internal failure: one line, the traceback on request
         if isinstance(exc, OSError) and exc.errno == errno.ENAMETOOLONG:  # a path given on the command line
-            print(f"error: {printable(exc.filename or '')}: {exc.strerror}", file=sys.stderr)
+            where = f"{printable(exc.filename)}: " if exc.filename else ""
+            print(f"error: {where}{exc.strerror}", file=sys.stderr)
             return EXIT_INPUT
         if os.environ.get("FWFORMATION_DEBUG"):
             raise

@@ -13,13 +13,14 @@ rates. That exact P-RTI formation is :func:`fwformation.formation.prti.prti_form
 constant (the rigid one of :func:`ideal_formation` is exact only at level 1).
 
 *Check.* Per follower: Theorem 2's sufficient bound ``|p_bar| <= c2`` with its
-parent's limits (a virtual parent's widened to the speeds and turn rates it flies), and the exact requirement over the run: the speeds
-``|tau(t)|`` and angular speeds ``|omega_i(t)|`` (the slot's own turn rate
-included, exactly) of the ideal formation against
-the follower's limits; an ``attitude: identity`` slot must satisfy the exact
-condition for ``R_bar = I`` (``tau_{y,z} = 0``, ``tau_x > 0``) at every sampled time. A scenario is feasible when
-every exact requirement holds; Theorem 2 is reported beside it (it is only
-sufficient, and across DAG levels it needs ever wider speed ranges).
+parent's limits (a virtual parent's widened to the speeds and turn rates it
+flies), and the exact requirement over the run: the speeds ``|tau(t)|`` and
+angular speeds ``|omega_i(t)|`` (the slot's own turn rate included, exactly) of
+the ideal formation against the follower's limits; an ``attitude: identity``
+slot must satisfy the exact condition for ``R_bar = I`` (``tau_{y,z} = 0``,
+``tau_x > 0``) at every sampled time. A scenario is feasible when every exact
+requirement holds; Theorem 2 is reported beside it (it is only sufficient, and
+across DAG levels it needs ever wider speed ranges).
 """
 
 from __future__ import annotations
