@@ -352,12 +352,12 @@ def check_scenario(scn) -> CheckReport:
         if lim and root_lim and all(plims):
             alpha_p = root_lim.alpha_radps
             lo_p, hi_p = min(p.v_min_mps for p in plims), max(p.v_max_mps for p in plims)
-            if len(plims) > 1:
-                # a virtual parent is no UAV of the formation (Lemma 1's claim fails): its speed can leave its
-                # parents' range and its turn rate the leader's bound, so the range is widened to what it flies
-                vG = np.linalg.norm(xi_G[:, k, 3:], axis=-1)
-                lo_p, hi_p = min(lo_p, float(vG.min())), max(hi_p, float(vG.max()))
-                alpha_p = max(alpha_p, float(np.linalg.norm(xi_G[:, k, :3], axis=-1).max()))
+            # the (virtual) parent as it flies: a virtual parent is no UAV of the formation (Lemma 1's claim
+            # fails), its speed can leave its parents' range; and in a P-RTI formation any parent can turn faster
+            # than the leader's bound (Theorem 2's part 1 holds only for RTI slots)
+            vG = np.linalg.norm(xi_G[:, k, 3:], axis=-1)
+            lo_p, hi_p = min(lo_p, float(vG.min())), max(hi_p, float(vG.max()))
+            alpha_p = max(alpha_p, float(np.linalg.norm(xi_G[:, k, :3], axis=-1).max()))
             try:
                 ac.c2_m = max_separation(alpha_p, (lo_p, hi_p), (lim.v_min_mps, lim.v_max_mps))
                 ac.theorem2_ok = ac.offset_norm_m <= ac.c2_m

@@ -381,6 +381,23 @@ def test_theorem2_widens_the_parent_range_to_what_a_virtual_parent_flies(capsys,
     assert f3["theorem2_c2_m"] == pytest.approx(min(speed_G - 10.0, 30.0 - 20.0) / 0.26, rel=1e-5)
 
 
+def test_theorem2_in_a_prti_formation_uses_the_parents_own_turn_rate(capsys):
+    """In a P-RTI formation a follower turns faster than the leader's bound (Theorem 2's part 1 fails there), so its
+    children's c2 divides by the parent's own largest turn rate: paper_10_table1_6dof's F1 turns at up to
+    0.1509 rad/s against the leader's 0.15, and F3's c2 is min(20.5 - 17, 33 - 29.5) / that."""
+    import json
+
+    from helpers import run_cli
+
+    code, out, err = run_cli(capsys, "check", "paper_10_table1_6dof", "--json")
+    assert code == 0, err
+    a = {x["id"]: x for x in json.loads(out)["agents"]}
+    alpha_L, w_F1 = a["L"]["limits"][0], a["F1"]["omega_required_radps"]
+    assert w_F1 > alpha_L + 5e-4
+    assert a["F3"]["theorem2_c2_m"] == pytest.approx(min(20.5 - 17.0, 33.0 - 29.5) / w_F1, rel=1e-9)
+    assert a["F1"]["theorem2_c2_m"] == pytest.approx(min(24.0 - 20.5, 29.5 - 26.0) / alpha_L, rel=1e-9)  # the root
+
+
 def test_identity_feasible_bad_rule():
     with pytest.raises(ValueError, match="rule"):
         fz.identity_feasible([0, 0, 0.1], [1, 2, 3], rule="approx")
