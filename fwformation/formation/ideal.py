@@ -343,10 +343,10 @@ def check_scenario(scn) -> CheckReport:
                        if np.any(np.abs(res) > 1e-6) else f"the slot moves at {tau[i, 0]:.3g} m/s along the parent's x")
                 ac.problems.append(f"attitude: identity is not feasible at t = {ts[i]:g} s: {how} (R_bar = I needs "
                                    "tau_y,z = (omega_G x p_bar + v_G)_y,z = 0 and tau_x > 0)")
-        # Theorem 2 with the parent's speed range (the virtual parent's, when several:
-        # the union of theirs) and the formation's angular-speed bound, the
-        # leader's alpha: in an RTI formation every agent turns at |omega_L|
-        # (Theorem 2, part 1), whatever authority its own saturation leaves it.
+        # Theorem 2 with the parent's speed range (the union of theirs, when several) and the formation's
+        # angular-speed bound, the leader's alpha: in an RTI formation every agent turns at |omega_L|
+        # (Theorem 2, part 1), whatever authority its own saturation leaves it; both widened below to what
+        # the (virtual) parent flies.
         plims = [scn.limits_of(p) for p in dag.parents[k]]
         root_lim = scn.limits_of(dag.root)
         if lim and root_lim and all(plims):
