@@ -306,9 +306,11 @@ class MavlinkVehicle:
                 result = 3  # MAV_RESULT_UNSUPPORTED
             self.conn.mav.command_ack_send(msg.command, result)
 
-    def poll(self):
-        """Drain the link (non-blocking) and :meth:`handle` every message; a refused port or a corrupt packet ends the drain."""
-        while True:
+    def poll(self, limit: int = 50):
+        """Drain the link (non-blocking) and :meth:`handle` every message, at most ``limit`` a step (a flood must not
+        stop the FDM and the telemetry: the rest waits for the next step); a refused port or a corrupt packet ends
+        the drain."""
+        for _ in range(limit):
             try:
                 msg = self.conn.recv_match(blocking=False)
             except (OSError, ValueError):
@@ -599,7 +601,7 @@ def cmd_vehicle(args) -> int:
     how = f" by {signal.Signals(stop['sig']).name}" if stop["sig"] is not None else ""
     print(f"vehicle {args.sysid}: stopped{how} at t = {veh.t:.2f} s ({veh.counts['SET_ATTITUDE_TARGET']} setpoints, "
           f"{veh.counts['COMMAND_LONG']} commands received, {veh.counts['ignored']} setpoints ignored outside "
-          f"{'GUIDED' if args.autopilot == 'ardupilot' else 'OFFBOARD'}{sig})", file=sys.stderr)
+          f"{'GUIDED' if args.autopilot == 'ardupilot' else 'OFFBOARD'} or not finite{sig})", file=sys.stderr)
     if code == EXIT_OK and stop["sig"] is not None:
         return 128 + int(stop["sig"])  # 130 for SIGINT, 143 for SIGTERM, as every command
     return code

@@ -93,6 +93,15 @@ def _euler(q):
     return roll, pitch, yaw
 
 
+def finite_setpoint(msg) -> bool:
+    """Whether a SET_ATTITUDE_TARGET's numbers can be flown: every field finite and the quaternion not zero. A
+    broken or hostile peer's NaN would otherwise pass the clamps as their upper limit (``min(hi, nan)`` is ``hi``)
+    or reach the FDM; such a setpoint is dropped, as if it had not come, and the vehicle holds as without one."""
+    q = [float(c) for c in msg.q]
+    rest = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate), float(msg.thrust))
+    return all(math.isfinite(x) for x in (*q, *rest)) and sum(c * c for c in q) > 1e-12
+
+
 def ardupilot_axes(type_mask: int) -> tuple:
     """(roll, pitch, yaw, throttle) taken from a SET_ATTITUDE_TARGET by ArduPlane, for this type_mask."""
     inv = (int(type_mask) ^ 0xFF) & 0xFF
@@ -111,11 +120,11 @@ class ArduPlaneGuided:
         self.mode = int(mode)
         self.forced = {}  # axis -> (value, time of the message, s)
         self.speed = speed
-        self.ignored = 0  # setpoints that came outside GUIDED
+        self.ignored = 0  # setpoints that came outside GUIDED, or with numbers that cannot be flown
 
     def set_attitude_target(self, msg, t: float) -> bool:
-        """Take one decoded SET_ATTITUDE_TARGET at vehicle time t (s); False if ignored (not GUIDED)."""
-        if self.mode != ARDUPLANE_GUIDED:
+        """Take one decoded SET_ATTITUDE_TARGET at vehicle time t (s); False if ignored (not GUIDED, or not finite)."""
+        if self.mode != ARDUPLANE_GUIDED or not finite_setpoint(msg):
             self.ignored += 1
             return False
         roll, pitch, yaw = _euler(msg.q)
@@ -137,6 +146,8 @@ class ArduPlaneGuided:
 
     def command(self, command: int, params, t: float) -> int:
         """A speed command (178 or 43000); returns the MAV_RESULT ArduPlane gives it."""
+        if not all(math.isfinite(float(x)) for x in params[:2]):  # NaN or inf from the link: no speed at all
+            return MAV_RESULT_FAILED
         if command == 178:
             speed_type, v = int(params[0]), float(params[1])
             if speed_type != 0:
@@ -204,8 +215,8 @@ class Px4Offboard:
         self.ignored = 0
 
     def set_attitude_target(self, msg, t: float) -> bool:
-        """Take one SET_ATTITUDE_TARGET received at time t (s) as PX4 would; False (counted in ``ignored``) unless in OFFBOARD."""
-        if self.mode != PX4_OFFBOARD:
+        """Take one SET_ATTITUDE_TARGET received at time t (s) as PX4 would; False (counted in ``ignored``) unless in OFFBOARD and finite."""
+        if self.mode != PX4_OFFBOARD or not finite_setpoint(msg):
             self.ignored += 1
             return False
         mask = int(msg.type_mask)

@@ -113,3 +113,36 @@ def test_px4_attitude_rates_and_offboard_loss():
     assert emu.targets(3.0).rates is not None and emu.targets(3.01).rates is None  # COM_OF_LOSS_T 1 s
     emu.set_mode(4)
     assert not emu.set_attitude_target(_decoded(MASK_PX4, 0.1, 0, 0, 0.5), 4.0) and emu.targets(4.1).roll is None
+
+
+def _raw(mask, q, rates, thrust):
+    """A SET_ATTITUDE_TARGET with these fields as they come off the wire (floats, NaN and inf included)."""
+    enc = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    out = mavutil.mavlink.MAVLink(None).parse_buffer(enc.set_attitude_target_encode(0, 1, 1, mask, q, *rates, thrust).pack(enc))
+    assert len(out) == 1
+    return out[0]
+
+
+@pytest.mark.parametrize("q, rates, thrust", [
+    ([math.nan, 0, 0, 0], (0, 0, 0), 0.5), ([1, math.inf, 0, 0], (0, 0, 0), 0.5), ([0, 0, 0, 0], (0, 0, 0), 0.5),
+    ([1, 0, 0, 0], (math.nan, 0, 0), 0.5), ([1, 0, 0, 0], (0, -math.inf, 0), 0.5), ([1, 0, 0, 0], (0, 0, 0), math.nan),
+])
+def test_a_setpoint_with_numbers_that_cannot_be_flown_is_dropped(q, rates, thrust):
+    """Found by fuzzing the vehicle as a hostile peer: NaN passed the clamps as their upper limit (``min(hi, nan)``
+    is ``hi``: a NaN quaternion was flown as a full bank, a NaN thrust as full power) and NaN body rates reached the
+    FDM (the vehicle ended as "the JSBSim state is not finite"). Both autopilots drop such a setpoint: the last good
+    one stays, its timeout applies."""
+    for emu, mask in ((Px4Offboard(), MASK_PX4), (Px4Offboard(), MASK_PX4_RATES), (ArduPlaneGuided(), 0x00)):
+        good = _decoded(mask, 0.1, 0.05, 0.0, 0.4, rates=(0.05, 0.0, 0.0))
+        assert emu.set_attitude_target(good, 1.0)
+        before = emu.targets(1.2)
+        assert not emu.set_attitude_target(_raw(mask, q, rates, thrust), 1.1) and emu.ignored == 1
+        assert emu.targets(1.2) == before
+
+
+def test_a_speed_command_that_is_not_a_number_is_refused():
+    """DO_CHANGE_SPEED with NaN or inf crashed the vehicle (``int(nan)``); it is MAV_RESULT_FAILED and the speed stays."""
+    emu = ArduPlaneGuided(speed=20.0)
+    for params in ((math.nan, 25.0, -1, 0), (0, math.nan, -1, 0), (0, math.inf, -1, 0), (math.inf, 25.0, -1, 0)):
+        assert emu.command(178, params, 1.0) == 4 and emu.command(43000, params, 1.0) == 4
+    assert emu.speed == 20.0
