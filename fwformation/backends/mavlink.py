@@ -241,6 +241,8 @@ class MavlinkBackend:
                 ecef = geodetic_to_ecef(math.radians(m.lat * 1e-7), math.radians(m.lon * 1e-7), m.alt * 1e-3)
                 pi = ecef_to_ned(ecef, self.lat0, self.lon0, self.alt0)
                 vi = np.array([m.vx, m.vy, m.vz], dtype=float) * 0.01
+            if not (np.all(np.isfinite(pi)) and np.all(np.isfinite(vi))):
+                self._not_a_state(ln, self._pos_type)
             if t_target is None:
                 age[i] = now - t_pos
                 lim = MAX_EXTRAPOLATION_S
@@ -250,17 +252,35 @@ class MavlinkBackend:
             p[i] = pi + vi * min(max(age[i], -lim), lim)
             v[i] = vi
             _, a = ln.latest["ATTITUDE_QUATERNION"]
+            q = (a.q1, a.q2, a.q3, a.q4)
             try:
-                R[i] = quat_to_R((a.q1, a.q2, a.q3, a.q4))
-            except ValueError:
-                R[i] = np.eye(3)
+                R[i] = quat_to_R(q)
+            except ValueError:  # zero or not finite: no attitude to fly on (it was taken as level before)
+                R[i] = np.nan
             hud = ln.latest.get("VFR_HUD")
             air[i] = hud[1].airspeed if hud is not None and hud[1].airspeed > 0 else float(np.linalg.norm(vi))
+            if not np.all(np.isfinite(R[i])):
+                self._not_a_state(ln, "ATTITUDE_QUATERNION", f" (q = {q})")
+            if not math.isfinite(air[i]):
+                self._not_a_state(ln, "VFR_HUD airspeed")
         return p, v, R, air, age
+
+    @staticmethod
+    def _not_a_state(ln, what: str, detail: str = "") -> None:
+        """A vehicle's telemetry that is not a state (NaN, inf, a zero quaternion): it would be recorded as data it is
+        not, or flown as something it did not say (a zero quaternion was taken as level), so the run ends here as a
+        fault naming it, every row so far kept."""
+        raise SimulationFault(f"vehicle {ln.agent} (system id {ln.sysid}) sent a {what} that is not finite or not a "
+                              f"state{detail}", ln.agent)
 
     def _check_lost(self, now: float) -> None:
         limit = self.lost_after_wall_s if self.clock == "vehicle" else self.lost_after_s
         for ln in self.links:
+            back = getattr(ln, "clock_went_back", None)
+            if self.clock == "vehicle" and back is not None:  # the run's clock is the vehicles': it cannot go back
+                raise SimulationFault(f"vehicle {ln.agent} (system id {ln.sysid}): its clock (time_boot_ms) went back from "
+                                      f"{back[0]:.1f} s to {back[1]:.1f} s (a restart, or a wrap after 49.7 days): the "
+                                      "run runs on the vehicles' clocks and ends here", ln.agent)
             ages = {"HEARTBEAT": now - ln.peer_heartbeat_wall, self._pos_type: now - ln.latest[self._pos_type][0]}
             if self.clock == "vehicle" and ln.boot_wall is not None:
                 ages["clock (time_boot_ms)"] = now - ln.boot_wall
@@ -344,6 +364,8 @@ class MavlinkBackend:
         now = time.monotonic()
         if self.clock == "vehicle":
             self.t0 = [ln.clock_s for ln in self.links]
+            for ln in self.links:  # a restart before the run is not one during it
+                ln.clock_went_back = None
             p, v, R_body, air, age = self._measure(now, 0.0)
         else:
             p, v, R_body, air, age = self._measure(now)

@@ -61,8 +61,9 @@ def _extra_columns(names) -> dict:
 class _Run:
     """One ``fwformation run``: its directory, its recorders, its summary (see the module docstring)."""
 
-    def __init__(self, args, scn, rep, names, mav, rundir, acmi, origin, reservation):
+    def __init__(self, args, scn, rep, names, mav, rundir, acmi, origin, reservation, first=None):
         self.args, self.scn, self.names, self.mav, self.dir = args, scn, names, mav, rundir
+        self.first = first  # the first backend, its MAVLink links already made (before the directory was touched)
         self.acmi, self.origin, self.reservation = acmi, origin, reservation
         self.summary = {"scenario": scn.name, "source": str(scn.source), "duration_s": scn.duration_s, "dt_s": scn.dt_s,
                         "seed": scn.seed, "feasible": rep.feasible, "status": "ok", "backends": {}}
@@ -82,9 +83,12 @@ class _Run:
 
         args, scn, mav = self.args, self.scn, self.mav
         for i, name in enumerate(self.names):
-            backend = get_backend(name, **mav.backend_options) if name == "mavlink" else get_backend(name)
-            if mav is not None:
-                _mavlink_connect(mav, backend, scn)
+            if i == 0 and self.first is not None:
+                backend = self.first
+            else:
+                backend = get_backend(name, **mav.backend_options) if name == "mavlink" else get_backend(name)
+                if mav is not None:
+                    _mavlink_connect(mav, backend, scn)
             metrics = MetricsSink()
             sinks = [CsvSink(self.dir.path / f"{name}.csv"), metrics]
             thin = ThinSink() if not args.no_plots else None
@@ -311,6 +315,12 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
     est = estimate_run(scn, _extra_columns(names), args.acmi_rate if args.acmi else None, not args.no_plots)
     check_budget(est, max_output, max_memory)
     mav = mavlink_session(args, scn, names)
+    first = None
+    if mav is not None:  # the links are made before the directory is touched: a refusal (exit 2) writes nothing
+        from fwformation.backends import get_backend
+
+        first = get_backend(names[0], **mav.backend_options) if names[0] == "mavlink" else get_backend(names[0])
+        _mavlink_connect(mav, first, scn)
     try:
         rundir = open_run_dir(out)
     except InputError:
@@ -326,7 +336,7 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
             mav.close()
         rundir.release()
         raise
-    job = _Run(args, scn, rep, names, mav, rundir, acmi, origin, reservation)
+    job = _Run(args, scn, rep, names, mav, rundir, acmi, origin, reservation, first)
     try:
         try:
             job.fly()

@@ -285,6 +285,7 @@ class VehicleLink:
         self.texts = []  # (wall time, severity, text) of STATUSTEXT, the last 50
         self.boot_ms = None  # the newest time_boot_ms heard from the vehicle (its clock)
         self.boot_wall = None  # wall time at which the clock last advanced
+        self.clock_went_back = None  # (from_s, to_s) of the last time it went back more than 5 s: a restart or a wrap
         self.n_signed = 0  # messages from the vehicle that carried a signature
         self.sink = None  # a list to append every (vehicle clock s, message) heard to, if set
         self.throttle = ThrottleLoop(airframe_data or {})
@@ -365,6 +366,7 @@ class VehicleLink:
                     self.boot_ms, self.boot_wall = int(tb), now
                 elif tb < self.boot_ms - 5000:  # its clock went back: a restart
                     log.warning("%s: the vehicle's clock went back from %.1f s to %.1f s (restarted?)", self, self.boot_ms / 1e3, tb / 1e3)
+                    self.clock_went_back = (self.boot_ms / 1e3, tb / 1e3)
                     self.boot_ms, self.boot_wall = int(tb), now
             if mtype == "COMMAND_ACK":
                 self.acks[msg.command] = (now, msg.result)

@@ -472,3 +472,80 @@ def test_global_position_int_goes_to_the_shared_ned_frame():
     assert v == pytest.approx(np.array([[20.0, -1.5, 0.3]] * 2))
     assert R[0] == pytest.approx(euler_to_R(0.1, 0.05, -0.2), abs=1e-6)
     assert air == pytest.approx([np.linalg.norm([20.0, -1.5, 0.3])] * 2) and np.all(age == 0)
+
+
+@pytest.mark.parametrize("field, value, what", [
+    ("q1", float("inf"), "ATTITUDE_QUATERNION"), ("q1", float("nan"), "ATTITUDE_QUATERNION"),
+    ("q1", 0.0, "ATTITUDE_QUATERNION"),  # with q2..q4 zero too: no rotation (it was taken as level)
+    ("x", float("nan"), "LOCAL_POSITION_NED"), ("vz", float("inf"), "LOCAL_POSITION_NED"),
+    ("airspeed", float("inf"), "VFR_HUD airspeed"),
+])
+def test_telemetry_that_is_not_a_state_ends_the_run_naming_the_vehicle(field, value, what):
+    """Found by fuzzing with fake vehicles: an inf quaternion was recorded as NaN attitudes and an inf airspeed as
+    data in a run that ended `ok`; a zero or NaN quaternion was silently flown as wings level."""
+    from types import SimpleNamespace
+
+    from fwformation.backends.mavlink import MavlinkBackend
+    from fwformation.errors import SimulationFault
+
+    pos = SimpleNamespace(x=1.0, y=2.0, z=-100.0, vx=20.0, vy=0.0, vz=0.0, time_boot_ms=1000)
+    att = SimpleNamespace(q1=1.0, q2=0.0, q3=0.0, q4=0.0)
+    hud = SimpleNamespace(airspeed=21.0)
+    link = SimpleNamespace(agent="F1", sysid=2, url="udpout:127.0.0.1:9",
+                           latest={"LOCAL_POSITION_NED": (0.0, pos), "ATTITUDE_QUATERNION": (0.0, att), "VFR_HUD": (0.0, hud)})
+    be = MavlinkBackend.__new__(MavlinkBackend)
+    be.links, be._pos_type, be.position = [link], "LOCAL_POSITION_NED", "local"
+    p, _, R, air, _ = be._measure(0.0)  # the good state passes
+    assert np.allclose(R[0], np.eye(3)) and air[0] == 21.0 and p[0][2] == -100.0
+    for m in (pos, att, hud):
+        if hasattr(m, field):
+            setattr(m, field, value)
+    with pytest.raises(SimulationFault, match=f"vehicle F1 \\(system id 2\\) sent a {what} that is not finite") as exc:
+        be._measure(0.0)
+    assert exc.value.agent == "F1"
+
+
+def test_a_vehicle_clock_that_goes_back_ends_a_run_on_the_vehicles_clocks():
+    """Found by fuzzing: a time_boot_ms that wrapped at 2**32 ms (or a restart, 7.5 s back) hung the run past every
+    timeout (it waited for the clock to come round again), or froze it and ended `ok`. It is a fault naming it."""
+    from types import SimpleNamespace
+
+    from fwformation.backends.mavlink import MavlinkBackend
+    from fwformation.errors import SimulationFault
+
+    link = SimpleNamespace(agent="F1", sysid=2, url="udpout:127.0.0.1:9", clock_went_back=(4294967.3, 0.0),
+                           peer_heartbeat_wall=10.0, boot_wall=10.0, latest={"LOCAL_POSITION_NED": (10.0, None)})
+    be = MavlinkBackend.__new__(MavlinkBackend)
+    be.links, be._pos_type, be.clock, be.lost_after_s, be.speedup = [link], "LOCAL_POSITION_NED", "vehicle", 3.0, 1.0
+    with pytest.raises(SimulationFault, match=r"vehicle F1 \(system id 2\): its clock \(time_boot_ms\) went back from "
+                                              r"4294967.3 s to 0.0 s") as exc:
+        be._check_lost(10.5)
+    assert exc.value.agent == "F1"
+    link.clock_went_back = None
+    be._check_lost(10.5)  # fresh and forward: nothing
+
+
+def test_vehicles_that_never_answer_leave_the_output_directory_as_it_was(tmp_path, capsys):
+    """Found by fuzzing: `run --backend mavlink` made its links after it had locked and cleared --out, so a refusal
+    (exit 2, no vehicle within --mavlink-timeout) deleted the earlier run's files and wrote a summary.json of its
+    own. The links are now made first: exit 2 writes nothing."""
+    from fwformation import cli
+
+    path = write(tmp_path, SMALL)
+    out = tmp_path / "o"
+    assert cli.main(["run", str(path), "--out", str(out), "--no-plots"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    ports = []
+    for _ in range(3):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        ports.append(s.getsockname()[1])
+        s.close()
+    argv = ["run", str(path), "--backend", "mavlink", "--out", str(out), "--no-plots", "--mavlink-timeout", "1"]
+    for p in ports:
+        argv += ["--mavlink", f"udpout:127.0.0.1:{p}"]
+    code = cli.main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
