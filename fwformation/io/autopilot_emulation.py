@@ -93,13 +93,22 @@ def _euler(q):
     return roll, pitch, yaw
 
 
-def finite_setpoint(msg) -> bool:
-    """Whether a SET_ATTITUDE_TARGET's numbers can be flown: every field finite and the quaternion not zero. A
-    broken or hostile peer's NaN would otherwise pass the clamps as their upper limit (``min(hi, nan)`` is ``hi``)
-    or reach the FDM; such a setpoint is dropped, as if it had not come, and the vehicle holds as without one."""
-    q = [float(c) for c in msg.q]
-    rest = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate), float(msg.thrust))
-    return all(math.isfinite(x) for x in (*q, *rest)) and sum(c * c for c in q) > 1e-12
+def finite_setpoint(msg, q_used: bool, rates_used: bool, thrust_used: bool) -> bool:
+    """Whether the fields of a SET_ATTITUDE_TARGET that its type_mask uses can be flown: finite, and the quaternion
+    not zero. A broken or hostile peer's NaN would otherwise pass the clamps as their upper limit (``min(hi, nan)``
+    is ``hi``) or reach the FDM; such a setpoint is dropped, as if it had not come, and the vehicle holds as without
+    one. Fields the mask ignores are not looked at (a sender may leave NaN there)."""
+    fields = []
+    if q_used:
+        q = [float(c) for c in msg.q]
+        if not sum(c * c for c in q) > 1e-12:
+            return False
+        fields += q
+    if rates_used:
+        fields += [float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)]
+    if thrust_used:
+        fields.append(float(msg.thrust))
+    return all(math.isfinite(x) for x in fields)
 
 
 def ardupilot_axes(type_mask: int) -> tuple:
@@ -124,11 +133,11 @@ class ArduPlaneGuided:
 
     def set_attitude_target(self, msg, t: float) -> bool:
         """Take one decoded SET_ATTITUDE_TARGET at vehicle time t (s); False if ignored (not GUIDED, or not finite)."""
-        if self.mode != ARDUPLANE_GUIDED or not finite_setpoint(msg):
+        use_r, use_p, use_y, use_t = ardupilot_axes(msg.type_mask)
+        if self.mode != ARDUPLANE_GUIDED or not finite_setpoint(msg, use_r or use_p or use_y, False, use_t):
             self.ignored += 1
             return False
         roll, pitch, yaw = _euler(msg.q)
-        use_r, use_p, use_y, use_t = ardupilot_axes(msg.type_mask)
         if use_r:
             self.forced["roll"] = (roll, t)
         if use_p:
@@ -216,10 +225,10 @@ class Px4Offboard:
 
     def set_attitude_target(self, msg, t: float) -> bool:
         """Take one SET_ATTITUDE_TARGET received at time t (s) as PX4 would; False (counted in ``ignored``) unless in OFFBOARD and finite."""
-        if self.mode != PX4_OFFBOARD or not finite_setpoint(msg):
+        mask = int(msg.type_mask)
+        if self.mode != PX4_OFFBOARD or not finite_setpoint(msg, not mask & 0x80, bool(mask & 0x80), not mask & 0x40):
             self.ignored += 1
             return False
-        mask = int(msg.type_mask)
         thr = None if mask & 0x40 else max(0.0, min(1.0, float(msg.thrust)))
         if mask & 0x80:
             tg = Targets(rates=(float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)), throttle=thr)

@@ -123,21 +123,29 @@ def _raw(mask, q, rates, thrust):
     return out[0]
 
 
-@pytest.mark.parametrize("q, rates, thrust", [
-    ([math.nan, 0, 0, 0], (0, 0, 0), 0.5), ([1, math.inf, 0, 0], (0, 0, 0), 0.5), ([0, 0, 0, 0], (0, 0, 0), 0.5),
-    ([1, 0, 0, 0], (math.nan, 0, 0), 0.5), ([1, 0, 0, 0], (0, -math.inf, 0), 0.5), ([1, 0, 0, 0], (0, 0, 0), math.nan),
+@pytest.mark.parametrize("bad, q, rates, thrust", [
+    ("q", [math.nan, 0, 0, 0], (0, 0, 0), 0.5), ("q", [1, math.inf, 0, 0], (0, 0, 0), 0.5), ("q", [0, 0, 0, 0], (0, 0, 0), 0.5),
+    ("rates", [1, 0, 0, 0], (math.nan, 0, 0), 0.5), ("rates", [1, 0, 0, 0], (0, -math.inf, 0), 0.5),
+    ("thrust", [1, 0, 0, 0], (0, 0, 0), math.nan),
 ])
-def test_a_setpoint_with_numbers_that_cannot_be_flown_is_dropped(q, rates, thrust):
+def test_a_setpoint_with_numbers_that_cannot_be_flown_is_dropped(bad, q, rates, thrust):
     """Found by fuzzing the vehicle as a hostile peer: NaN passed the clamps as their upper limit (``min(hi, nan)``
     is ``hi``: a NaN quaternion was flown as a full bank, a NaN thrust as full power) and NaN body rates reached the
-    FDM (the vehicle ended as "the JSBSim state is not finite"). Both autopilots drop such a setpoint: the last good
-    one stays, its timeout applies."""
-    for emu, mask in ((Px4Offboard(), MASK_PX4), (Px4Offboard(), MASK_PX4_RATES), (ArduPlaneGuided(), 0x00)):
-        good = _decoded(mask, 0.1, 0.05, 0.0, 0.4, rates=(0.05, 0.0, 0.0))
-        assert emu.set_attitude_target(good, 1.0)
+    FDM (the vehicle ended as "the JSBSim state is not finite"). Both autopilots drop such a setpoint when its mask
+    uses the field (the last good one stays, its timeout applies), and take it when the mask ignores the field."""
+    uses = {  # (emulation, mask) -> the fields that mask uses
+        ("px4", MASK_PX4): {"q", "thrust"}, ("px4", MASK_PX4_RATES): {"rates", "thrust"},
+        ("ardupilot", 0x00): {"q", "thrust"}, ("ardupilot", MASK_ARDUPILOT_TECS): {"q"},
+    }
+    for (kind, mask), used in uses.items():
+        emu = Px4Offboard() if kind == "px4" else ArduPlaneGuided()
+        assert emu.set_attitude_target(_decoded(mask, 0.1, 0.05, 0.0, 0.4, rates=(0.05, 0.0, 0.0)), 1.0)
         before = emu.targets(1.2)
-        assert not emu.set_attitude_target(_raw(mask, q, rates, thrust), 1.1) and emu.ignored == 1
-        assert emu.targets(1.2) == before
+        taken = emu.set_attitude_target(_raw(mask, q, rates, thrust), 1.1)
+        if bad in used:
+            assert not taken and emu.ignored == 1 and emu.targets(1.2) == before, (kind, mask)
+        else:
+            assert taken and emu.ignored == 0, (kind, mask)
 
 
 def test_a_speed_command_that_is_not_a_number_is_refused():
