@@ -320,7 +320,11 @@ def cmd_run(args, load, check_jsbsim_inputs, acmi_options, mavlink_session) -> i
         from fwformation.backends import get_backend
 
         first = get_backend(names[0], **mav.backend_options) if names[0] == "mavlink" else get_backend(names[0])
-        _mavlink_connect(mav, first, scn)
+        try:
+            _mavlink_connect(mav, first, scn)
+        except BaseException:  # Ctrl-C while waiting for the vehicles too: the links closed, a SITL fleet stopped
+            mav.close()
+            raise
     try:
         rundir = open_run_dir(out)
     except InputError:
