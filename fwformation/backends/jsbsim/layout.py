@@ -9,6 +9,8 @@ origin, ``tests/integration/test_jsbsim.py``) and costs some 25 times as much to
 runs the ground callback), once per aircraft and FDM step.
 """
 
+from fwformation.config.airframe import STANDARD_PROPERTIES
+
 READ = (
     "position/lat-geod-rad",
     "position/long-gc-rad",
@@ -32,7 +34,8 @@ LAT, LON, H, VN, VE, VD, PHI, THE, PSI, P, Q, R, VT, ALPHA, BETA, NZ, GEAR = ran
 #: JSBSim's total wind of the step just flown: read at each control step with its own turbulence
 #: (``turbulence_field: jsbsim``), when the recorded wind is not the one written
 TOTAL_WIND = ("atmosphere/total-wind-north-fps", "atmosphere/total-wind-east-fps", "atmosphere/total-wind-down-fps")
-WRITE = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm")
+#: the FCS inputs written every FDM step: JSBSim's standard ones, which airframe files must name (one table)
+WRITE = tuple(STANDARD_PROPERTIES[n]["command_property"] for n in ("aileron", "elevator", "rudder", "throttle"))
 #: the mean wind JSBSim adds to its own turbulence: fwformation.backends.atmosphere's wind, written every FDM step
 #: when it varies in space or time
 WIND_WRITE = ("atmosphere/wind-north-fps", "atmosphere/wind-east-fps", "atmosphere/wind-down-fps")
